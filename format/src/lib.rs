@@ -1,0 +1,3 @@
+//! cloudloop-format: the `.cloudloop` package (work in progress).
+pub mod meta;
+pub use meta::*;
