@@ -1,0 +1,226 @@
+//! Consistency rules shared by the writer (refuse to write a bad package) and the reader (refuse
+//! to hand out a bad one).
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::meta::{ChannelKind, Metadata, TransitionTable};
+
+/// Bounds a reader enforces before allocating or decoding anything.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Largest frame count.
+    pub max_frames: u64,
+    /// Largest voxel count of one frame.
+    pub max_voxels: u64,
+    /// Largest serde-encoded section (metadata, transitions, summaries).
+    pub max_encoded_section: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_frames: 1 << 20,
+            max_voxels: 1 << 32,
+            max_encoded_section: 1 << 30,
+        }
+    }
+}
+
+fn bad(path: &Path, section: &str, reason: String) -> Error {
+    Error::Malformed {
+        path: path.to_path_buf(),
+        section: section.to_string(),
+        offset: 0,
+        reason,
+    }
+}
+
+/// Raw (decoded) byte length of chunk `k` of channel `c`.
+pub fn chunk_raw_len(meta: &Metadata, c: usize, k: usize) -> u64 {
+    let (z0, z1) = chunk_slices(meta, k);
+    (z1 - z0) as u64 * meta.slice_voxels() * meta.channels[c].bytes_per_voxel() as u64
+}
+
+/// Slice range `[z0, z1)` of chunk `k`.
+pub fn chunk_slices(meta: &Metadata, k: usize) -> (usize, usize) {
+    let cs = meta.chunk_slices as usize;
+    let nz = meta.dims[2] as usize;
+    let z0 = (k * cs).min(nz);
+    (z0, (z0 + cs).min(nz))
+}
+
+/// Check a metadata block for internal consistency.
+pub fn metadata(path: &Path, m: &Metadata) -> Result<()> {
+    metadata_with(path, m, &Limits::default())
+}
+
+pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits) -> Result<()> {
+    let s = "META";
+    if m.frames == 0 {
+        return Err(bad(path, s, "zero frames".into()));
+    }
+    if m.frames as u64 > limits.max_frames {
+        return Err(Error::Limits {
+            path: path.to_path_buf(),
+            what: "frame count",
+            value: m.frames as u64,
+            limit: limits.max_frames,
+        });
+    }
+    if m.dims.contains(&0) {
+        return Err(bad(
+            path,
+            s,
+            format!("grid dimensions {:?} contain 0", m.dims),
+        ));
+    }
+    let voxels = m
+        .dims
+        .iter()
+        .try_fold(1u64, |a, &d| a.checked_mul(d as u64));
+    match voxels {
+        Some(v) if v <= limits.max_voxels => {}
+        _ => {
+            return Err(Error::Limits {
+                path: path.to_path_buf(),
+                what: "voxels per frame",
+                value: voxels.unwrap_or(u64::MAX),
+                limit: limits.max_voxels,
+            })
+        }
+    }
+    if m.axis_order != "zyx" {
+        return Err(bad(
+            path,
+            s,
+            format!("axis order {:?} (expected \"zyx\")", m.axis_order),
+        ));
+    }
+    if m.voxel_size.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+        return Err(bad(path, s, format!("voxel size {:?}", m.voxel_size)));
+    }
+    let norm = m.sun_direction.iter().map(|v| v * v).sum::<f32>().sqrt();
+    if !norm.is_finite() || (norm - 1.0).abs() > 1e-3 {
+        return Err(bad(
+            path,
+            s,
+            format!("sun direction {:?} is not a unit vector", m.sun_direction),
+        ));
+    }
+    if !(m.extinction.is_finite() && m.extinction >= 0.0) {
+        return Err(bad(path, s, format!("extinction {}", m.extinction)));
+    }
+    if m.interval == 0 {
+        return Err(bad(path, s, "leap interval 0".into()));
+    }
+    let kinds: Vec<ChannelKind> = m.channels.iter().map(|c| c.kind).collect();
+    if kinds != [ChannelKind::Density, ChannelKind::Attenuation] {
+        return Err(bad(
+            path,
+            s,
+            format!("channels {kinds:?} (expected [Density, Attenuation])"),
+        ));
+    }
+    for c in &m.channels {
+        if c.bits != 8 && c.bits != 16 {
+            return Err(bad(
+                path,
+                s,
+                format!("{:?} channel has {} bits", c.kind, c.bits),
+            ));
+        }
+        if !(c.scale.is_finite() && c.scale > 0.0) {
+            return Err(bad(
+                path,
+                s,
+                format!("{:?} channel scale {}", c.kind, c.scale),
+            ));
+        }
+    }
+    if m.chunk_slices == 0 || m.chunk_slices > m.dims[2] {
+        return Err(bad(
+            path,
+            s,
+            format!(
+                "chunk of {} slices for {} slices",
+                m.chunk_slices, m.dims[2]
+            ),
+        ));
+    }
+    // A chunk's raw length must fit the u32 of its record.
+    if chunk_raw_len(m, 0, 0) > u32::MAX as u64 {
+        return Err(bad(path, s, "chunks larger than 4 GiB".into()));
+    }
+    if m.sources.len() != m.frames as usize {
+        return Err(bad(
+            path,
+            s,
+            format!("{} source names for {} frames", m.sources.len(), m.frames),
+        ));
+    }
+    Ok(())
+}
+
+/// Check a transition table against the frame count.
+pub fn transitions(path: &Path, t: &TransitionTable, n: usize) -> Result<()> {
+    let s = "TRAN";
+    if t.rows.len() != n || t.in_component.len() != n {
+        return Err(bad(
+            path,
+            s,
+            format!(
+                "{} rows and {} component flags for {n} frames",
+                t.rows.len(),
+                t.in_component.len()
+            ),
+        ));
+    }
+    for (i, r) in t.rows.iter().enumerate() {
+        if r.targets.len() != r.probs.len() {
+            return Err(bad(
+                path,
+                s,
+                format!("row {i}: targets and probabilities differ in length"),
+            ));
+        }
+        if r.targets.iter().any(|&j| j as usize >= n) {
+            return Err(bad(path, s, format!("row {i}: target outside 0..{n}")));
+        }
+        if r.targets.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(bad(
+                path,
+                s,
+                format!("row {i}: targets not strictly ascending"),
+            ));
+        }
+        if r.probs.iter().any(|p| !(p.is_finite() && *p >= 0.0)) {
+            return Err(bad(
+                path,
+                s,
+                format!("row {i}: probability not finite and ≥ 0"),
+            ));
+        }
+        if !r.probs.is_empty() {
+            let sum: f64 = r.probs.iter().map(|&p| p as f64).sum();
+            if (sum - 1.0).abs() > 1e-3 {
+                return Err(bad(path, s, format!("row {i}: probabilities sum to {sum}")));
+            }
+        }
+        if t.in_component[i] && r.targets.is_empty() {
+            return Err(bad(
+                path,
+                s,
+                format!("row {i}: in the component but has no choice"),
+            ));
+        }
+    }
+    if t.reachable_frames as usize > n {
+        return Err(bad(
+            path,
+            s,
+            format!("{} reachable frames of {n}", t.reachable_frames),
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,390 @@
+//! Streaming, deterministic, atomic package writer.
+//!
+//! Frames are appended one by one as already-encoded chunks (the bake encodes chunks in parallel
+//! with [`encode_chunk`]; this crate stays free of thread pools). The file is written to a
+//! temporary name in the target folder, fsynced and renamed over the target by
+//! [`PackageWriter::finish`]; dropping an unfinished writer removes the temporary file, so a
+//! failed or interrupted bake never leaves a partial package under the output name and never
+//! touches a previous package there.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::layout::{
+    align_up, kind, ChunkRecord, Codec, Header, SectionEntry, ALIGN, HEADER_LEN, SECTION_ENTRY_LEN,
+    SECTION_FLAG_CHUNKED, VERSION_MAJOR, VERSION_MINOR,
+};
+use crate::meta::{FrameSummary, Metadata, TransitionTable};
+use crate::validate;
+
+/// One chunk, encoded and checksummed, ready for [`PackageWriter::append_frame`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EncodedChunk {
+    pub codec: Codec,
+    pub raw_len: u32,
+    /// CRC-32 of `bytes`.
+    pub crc: u32,
+    pub bytes: Vec<u8>,
+}
+
+/// Encode one chunk. With `Codec::Zstd`, a chunk that zstd does not shrink is stored raw
+/// (deterministically), so random data never grows the package.
+pub fn encode_chunk(raw: &[u8], codec: Codec, level: i32) -> std::io::Result<EncodedChunk> {
+    let raw_len = u32::try_from(raw.len()).map_err(|_| {
+        std::io::Error::new(std::io::ErrorKind::InvalidInput, "chunk larger than 4 GiB")
+    })?;
+    let (codec, bytes) = match codec {
+        Codec::Raw => (Codec::Raw, raw.to_vec()),
+        Codec::Zstd => {
+            let z = zstd::bulk::compress(raw, level)?;
+            if z.len() < raw.len() {
+                (Codec::Zstd, z)
+            } else {
+                (Codec::Raw, raw.to_vec())
+            }
+        }
+        Codec::Unknown(b) => {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("cannot encode with unknown codec {b}"),
+            ))
+        }
+    };
+    Ok(EncodedChunk {
+        codec,
+        raw_len,
+        crc: crc32fast::hash(&bytes),
+        bytes,
+    })
+}
+
+/// Streaming writer. See the module docs for the atomicity guarantee.
+#[derive(Debug)]
+pub struct PackageWriter {
+    final_path: PathBuf,
+    tmp_path: PathBuf,
+    out: Option<BufWriter<File>>,
+    pos: u64,
+    meta: Metadata,
+    meta_bytes: Vec<u8>,
+    records: Vec<ChunkRecord>,
+    frames_written: u32,
+    data_start: u64,
+    gap: crc32fast::Hasher,
+}
+
+const ZEROS: [u8; ALIGN as usize] = [0u8; ALIGN as usize];
+
+impl PackageWriter {
+    /// Start a package at `path` with the given metadata (validated now, so a bad parameter fails
+    /// before any work). Writes to `.<name>.tmp-<pid>` beside `path`.
+    pub fn create(path: impl AsRef<Path>, meta: &Metadata) -> Result<PackageWriter> {
+        let final_path = path.as_ref().to_path_buf();
+        validate::metadata(&final_path, meta)?;
+        let meta_bytes = postcard::to_stdvec(meta).map_err(|e| Error::Invalid {
+            path: final_path.clone(),
+            reason: format!("cannot encode metadata: {e}"),
+        })?;
+        let name = final_path
+            .file_name()
+            .ok_or_else(|| Error::Invalid {
+                path: final_path.clone(),
+                reason: "output path has no file name".into(),
+            })?
+            .to_string_lossy()
+            .into_owned();
+        let dir = match final_path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        if !dir.is_dir() {
+            return Err(Error::Io {
+                path: final_path.clone(),
+                action: "output folder does not exist",
+                source: std::io::Error::from(std::io::ErrorKind::NotFound),
+            });
+        }
+        let tmp_path = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+        let file = OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&tmp_path)
+            .map_err(|source| Error::Io {
+                path: tmp_path.clone(),
+                action: "cannot create temporary output file",
+                source,
+            })?;
+        let mut w = PackageWriter {
+            final_path,
+            tmp_path,
+            out: Some(BufWriter::with_capacity(1 << 20, file)),
+            pos: 0,
+            meta: meta.clone(),
+            meta_bytes,
+            records: Vec::new(),
+            frames_written: 0,
+            data_start: ALIGN,
+            gap: crc32fast::Hasher::new(),
+        };
+        // Placeholder header (rewritten by finish), then padding to the first plane.
+        w.write_covered(&[0u8; HEADER_LEN])?;
+        w.pad_to(ALIGN)?;
+        Ok(w)
+    }
+
+    /// The path the package will have once finished.
+    pub fn path(&self) -> &Path {
+        &self.final_path
+    }
+
+    /// Frames appended so far.
+    pub fn frames_written(&self) -> u32 {
+        self.frames_written
+    }
+
+    fn io_err(&self, action: &'static str) -> impl FnOnce(std::io::Error) -> Error + '_ {
+        move |source| Error::Io {
+            path: self.tmp_path.clone(),
+            action,
+            source,
+        }
+    }
+
+    fn write_covered(&mut self, bytes: &[u8]) -> Result<()> {
+        let out = self.out.as_mut().expect("writer used after finish");
+        if let Err(e) = out.write_all(bytes) {
+            return Err(self.io_err("write failed")(e));
+        }
+        self.pos += bytes.len() as u64;
+        Ok(())
+    }
+
+    /// Zero padding up to `target`, fed to the gap checksum.
+    fn pad_to(&mut self, target: u64) -> Result<()> {
+        while self.pos < target {
+            let n = ((target - self.pos) as usize).min(ZEROS.len());
+            self.gap.update(&ZEROS[..n]);
+            self.write_covered(&ZEROS[..n])?;
+        }
+        Ok(())
+    }
+
+    fn align(&mut self) -> Result<()> {
+        let target = align_up(self.pos).ok_or_else(|| Error::Invalid {
+            path: self.final_path.clone(),
+            reason: "file offset overflow".into(),
+        })?;
+        self.pad_to(target)
+    }
+
+    /// Append the next frame: one list of encoded chunks per channel, in channel order, each list
+    /// holding `chunks_per_plane` chunks in z order with the raw lengths the metadata implies.
+    pub fn append_frame(&mut self, planes: &[&[EncodedChunk]]) -> Result<()> {
+        let meta = &self.meta;
+        let f = self.frames_written;
+        let invalid = |reason: String| Error::Invalid {
+            path: self.final_path.clone(),
+            reason,
+        };
+        if f >= meta.frames {
+            return Err(invalid(format!(
+                "frame {f} appended but the metadata declares {} frames",
+                meta.frames
+            )));
+        }
+        if planes.len() != meta.channels.len() {
+            return Err(invalid(format!(
+                "frame {f}: {} channels given, metadata declares {}",
+                planes.len(),
+                meta.channels.len()
+            )));
+        }
+        let cpp = meta.chunks_per_plane() as usize;
+        for (c, chunks) in planes.iter().enumerate() {
+            if chunks.len() != cpp {
+                return Err(invalid(format!(
+                    "frame {f} channel {c}: {} chunks given, expected {cpp}",
+                    chunks.len()
+                )));
+            }
+            for (k, ch) in chunks.iter().enumerate() {
+                let want = validate::chunk_raw_len(meta, c, k);
+                if ch.raw_len as u64 != want {
+                    return Err(invalid(format!(
+                        "frame {f} channel {c} chunk {k}: raw length {} but expected {want}",
+                        ch.raw_len
+                    )));
+                }
+                if ch.crc != crc32fast::hash(&ch.bytes)
+                    || (ch.codec == Codec::Raw && ch.bytes.len() != ch.raw_len as usize)
+                    || matches!(ch.codec, Codec::Unknown(_))
+                {
+                    return Err(invalid(format!(
+                        "frame {f} channel {c} chunk {k}: inconsistent encoded chunk"
+                    )));
+                }
+            }
+        }
+        for chunks in planes {
+            self.align()?;
+            for ch in chunks.iter() {
+                let rec = ChunkRecord {
+                    offset: self.pos,
+                    stored_len: u32::try_from(ch.bytes.len()).map_err(|_| Error::Invalid {
+                        path: self.final_path.clone(),
+                        reason: "stored chunk larger than 4 GiB".into(),
+                    })?,
+                    raw_len: ch.raw_len,
+                    crc: ch.crc,
+                    codec: ch.codec,
+                };
+                self.write_covered(&ch.bytes)?;
+                self.records.push(rec);
+            }
+        }
+        self.frames_written += 1;
+        Ok(())
+    }
+
+    fn section(&mut self, kind: [u8; 4], bytes: &[u8]) -> Result<SectionEntry> {
+        self.align()?;
+        let entry = SectionEntry {
+            kind,
+            flags: 0,
+            offset: self.pos,
+            length: bytes.len() as u64,
+            crc: crc32fast::hash(bytes),
+        };
+        self.write_covered(bytes)?;
+        Ok(entry)
+    }
+
+    /// Write the remaining sections, the table and the header; fsync; rename over the target.
+    /// `distances` is D (n × n, row-major).
+    pub fn finish(
+        mut self,
+        distances: &[f64],
+        transitions: &TransitionTable,
+        summaries: Option<&[FrameSummary]>,
+    ) -> Result<PathBuf> {
+        let n = self.meta.frames;
+        let invalid = |p: &Path, reason: String| Error::Invalid {
+            path: p.to_path_buf(),
+            reason,
+        };
+        if self.frames_written != n {
+            return Err(invalid(
+                &self.final_path,
+                format!("{} of {n} frames were appended", self.frames_written),
+            ));
+        }
+        if distances.len() as u64 != n as u64 * n as u64 {
+            return Err(invalid(
+                &self.final_path,
+                format!(
+                    "distance matrix has {} entries, expected {n}²",
+                    distances.len()
+                ),
+            ));
+        }
+        validate::transitions(&self.final_path, transitions, n as usize)?;
+        if let Some(s) = summaries {
+            if s.len() != n as usize {
+                return Err(invalid(
+                    &self.final_path,
+                    format!("{} frame summaries for {n} frames", s.len()),
+                ));
+            }
+        }
+        let data_end = self.pos;
+        let mut entries = vec![SectionEntry {
+            kind: kind::DATA,
+            flags: SECTION_FLAG_CHUNKED,
+            offset: self.data_start,
+            length: data_end - self.data_start,
+            crc: 0,
+        }];
+        let meta_bytes = std::mem::take(&mut self.meta_bytes);
+        entries.push(self.section(kind::META, &meta_bytes)?);
+        let mut dist = Vec::with_capacity(distances.len() * 8);
+        for d in distances {
+            dist.extend_from_slice(&d.to_le_bytes());
+        }
+        entries.push(self.section(kind::DIST, &dist)?);
+        drop(dist);
+        let tran = postcard::to_stdvec(transitions)
+            .map_err(|e| invalid(&self.final_path, format!("cannot encode transitions: {e}")))?;
+        entries.push(self.section(kind::TRAN, &tran)?);
+        if let Some(s) = summaries {
+            let b = postcard::to_stdvec(&s.to_vec())
+                .map_err(|e| invalid(&self.final_path, format!("cannot encode summaries: {e}")))?;
+            entries.push(self.section(kind::SUMM, &b)?);
+        }
+        let mut fidx = Vec::with_capacity(self.records.len() * crate::layout::CHUNK_RECORD_LEN);
+        for r in &self.records {
+            fidx.extend_from_slice(&r.encode());
+        }
+        entries.push(self.section(kind::FIDX, &fidx)?);
+        // Section table (not aligned: it directly follows the last section's padding).
+        self.align()?;
+        let table_offset = self.pos;
+        let mut table = Vec::with_capacity(entries.len() * SECTION_ENTRY_LEN);
+        for e in &entries {
+            table.extend_from_slice(&e.encode());
+        }
+        self.write_covered(&table)?;
+        let header = Header {
+            version_major: VERSION_MAJOR,
+            version_minor: VERSION_MINOR,
+            header_len: HEADER_LEN as u32,
+            file_len: self.pos,
+            table_offset,
+            table_count: entries.len() as u32,
+            table_entry_len: SECTION_ENTRY_LEN as u32,
+            flags: 0,
+            table_crc: crc32fast::hash(&table),
+            gap_crc: self.gap.clone().finalize(),
+        };
+        let out = self.out.take().expect("writer used after finish");
+        let mut file = match out.into_inner() {
+            Ok(f) => f,
+            Err(e) => return Err(self.io_err("write failed")(e.into_error())),
+        };
+        let hdr = header.encode();
+        file.seek(SeekFrom::Start(0))
+            .and_then(|_| file.write_all(&hdr))
+            .and_then(|_| file.sync_all())
+            .map_err(self.io_err("cannot write and sync the package"))?;
+        drop(file);
+        std::fs::rename(&self.tmp_path, &self.final_path).map_err(|source| Error::Io {
+            path: self.final_path.clone(),
+            action: "cannot move the finished package into place",
+            source,
+        })?;
+        // Make the rename durable.
+        if let Some(dir) = self.final_path.parent() {
+            let dir = if dir.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                dir
+            };
+            if let Ok(d) = File::open(dir) {
+                let _ = d.sync_all();
+            }
+        }
+        self.tmp_path = PathBuf::new();
+        Ok(self.final_path.clone())
+    }
+}
+
+impl Drop for PackageWriter {
+    fn drop(&mut self) {
+        if !self.tmp_path.as_os_str().is_empty() {
+            drop(self.out.take());
+            let _ = std::fs::remove_file(&self.tmp_path);
+        }
+    }
+}

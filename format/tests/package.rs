@@ -1,0 +1,337 @@
+//! Behaviour of the package writer and reader.
+
+use cloudloop_format::testing::*;
+use cloudloop_format::*;
+use proptest::prelude::*;
+use std::path::Path;
+
+fn read_back(p: &Package) -> Vec<[Vec<u8>; 2]> {
+    let mut dec = Decoder::new().unwrap();
+    (0..p.frames())
+        .map(|f| {
+            [0, 1].map(|c| {
+                let mut out = vec![0u8; p.plane_len(c)];
+                p.decode_plane(&mut dec, f, c, &mut out).unwrap();
+                out
+            })
+        })
+        .collect()
+}
+
+fn codec_strategy() -> impl Strategy<Value = Codec> {
+    prop_oneof![Just(Codec::Raw), Just(Codec::Zstd)]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    #[test]
+    fn round_trip(
+        dims in prop::array::uniform3(1u32..9),
+        frames in 1u32..5,
+        b0 in prop_oneof![Just(8u8), Just(16u8)],
+        b1 in prop_oneof![Just(8u8), Just(16u8)],
+        cs in 1u32..9,
+        codec in codec_strategy(),
+        seed in any::<u64>(),
+    ) {
+        let spec = TestSpec { dims, frames, bits: [b0, b1], chunk_slices: cs.min(dims[2]), codec, seed };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.cloudloop");
+        let planes = write_test_package(&path, &spec).unwrap();
+        let p = Package::open(&path).unwrap();
+        prop_assert_eq!(p.meta(), &test_metadata(&spec));
+        prop_assert_eq!(p.transitions(), &test_transitions(frames));
+        prop_assert_eq!(read_back(&p), planes.clone());
+        let n = frames as usize;
+        for i in 0..n {
+            for j in 0..n {
+                prop_assert_eq!(p.distance(i, j), ((i as f64) - (j as f64)).powi(2));
+            }
+        }
+        prop_assert_eq!(p.summaries().unwrap().len(), n);
+        if codec == Codec::Raw {
+            for (f, pl) in planes.iter().enumerate() {
+                prop_assert_eq!(p.plane_bytes(f, 0).unwrap(), &pl[0][..]);
+                prop_assert_eq!(p.plane_bytes(f, 1).unwrap(), &pl[1][..]);
+            }
+        }
+        let rep = p.verify().unwrap();
+        prop_assert!(rep.is_intact(), "{:?}", rep.damage);
+        // Read mode gives the same result.
+        let q = Package::open_with(&path, OpenOptions { mode: ReadMode::Read, ..Default::default() }).unwrap();
+        prop_assert!(!q.is_mapped());
+        prop_assert_eq!(read_back(&q), planes);
+    }
+}
+
+#[test]
+fn planes_are_aligned_for_zero_copy_upload() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("raw.cloudloop");
+    let spec = TestSpec {
+        codec: Codec::Raw,
+        ..Default::default()
+    };
+    write_test_package(&path, &spec).unwrap();
+    let p = Package::open(&path).unwrap();
+    for f in 0..p.frames() {
+        for c in 0..2 {
+            assert_eq!(p.chunk(f, c, 0).record.offset % 4096, 0);
+        }
+    }
+    for s in p.sections() {
+        assert_eq!(s.offset % 4096, 0, "{}", s.kind_name());
+    }
+}
+
+#[test]
+fn writer_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (
+        dir.path().join("a.cloudloop"),
+        dir.path().join("b.cloudloop"),
+    );
+    write_test_package(&a, &TestSpec::default()).unwrap();
+    write_test_package(&b, &TestSpec::default()).unwrap();
+    assert_eq!(std::fs::read(a).unwrap(), std::fs::read(b).unwrap());
+}
+
+fn dir_names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn unfinished_writer_leaves_previous_package_and_no_temp_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.cloudloop");
+    std::fs::write(&path, b"previous package").unwrap();
+    let spec = TestSpec::default();
+    let meta = test_metadata(&spec);
+    let mut w = PackageWriter::create(&path, &meta).unwrap();
+    let planes = test_planes(&spec);
+    let sv = 5 * 4;
+    let enc: Vec<Vec<EncodedChunk>> = (0..2)
+        .map(|c| {
+            planes[0][c]
+                .chunks(sv * 2)
+                .map(|r| encode_chunk(r, Codec::Zstd, 1).unwrap())
+                .collect()
+        })
+        .collect();
+    w.append_frame(&[&enc[0], &enc[1]]).unwrap();
+    assert_eq!(
+        dir_names(dir.path()).len(),
+        2,
+        "temp file exists while writing"
+    );
+    // Finishing with too few frames is an error and leaves the old file alone.
+    let err = w
+        .finish(&[0.0; 16], &test_transitions(4), None)
+        .unwrap_err();
+    assert!(err.to_string().contains("1 of 4 frames"), "{err}");
+    assert_eq!(dir_names(dir.path()), vec!["out.cloudloop".to_string()]);
+    assert_eq!(std::fs::read(&path).unwrap(), b"previous package");
+}
+
+#[test]
+fn writer_rejects_inconsistent_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("x.cloudloop");
+    let spec = TestSpec::default();
+    let mut meta = test_metadata(&spec);
+    meta.sun_direction = [0.0, 0.0, 2.0];
+    assert!(PackageWriter::create(&path, &meta).is_err());
+    let meta = test_metadata(&spec);
+    let mut w = PackageWriter::create(&path, &meta).unwrap();
+    let bad = encode_chunk(&[0u8; 7], Codec::Raw, 0).unwrap();
+    let err = w
+        .append_frame(&[&[bad.clone(), bad.clone()], &[bad.clone(), bad]])
+        .unwrap_err();
+    assert!(err.to_string().contains("raw length 7"), "{err}");
+    let missing = dir.path().join("no/such/dir/x.cloudloop");
+    let err = PackageWriter::create(&missing, &meta).unwrap_err();
+    assert!(
+        err.to_string().contains("output folder does not exist"),
+        "{err}"
+    );
+}
+
+#[test]
+fn unknown_major_version_is_refused_newer_minor_is_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("v.cloudloop");
+    write_test_package(&path, &TestSpec::default()).unwrap();
+    let orig = std::fs::read(&path).unwrap();
+    let p = Package::open(&path).unwrap();
+    let mut h = *p.header();
+    drop(p);
+    h.version_major = 2;
+    let mut bytes = orig.clone();
+    bytes[..64].copy_from_slice(&h.encode());
+    let err = Package::from_bytes(bytes, "v2").unwrap_err();
+    assert!(
+        matches!(err, Error::UnsupportedVersion { major: 2, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("unsupported package version 2.0"));
+    h.version_major = 1;
+    h.version_minor = 7;
+    let mut bytes = orig;
+    bytes[..64].copy_from_slice(&h.encode());
+    let p = Package::from_bytes(bytes, "v1.7").unwrap();
+    assert_eq!(p.header().version_minor, 7);
+    assert!(p.verify().unwrap().is_intact());
+}
+
+/// Every single-byte change and every truncation of a small package is detected by open or
+/// verify, with an error and never a panic (exhaustive over all offsets).
+#[test]
+fn every_byte_change_and_truncation_is_detected() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("small.cloudloop");
+    let spec = TestSpec {
+        dims: [3, 2, 3],
+        frames: 2,
+        ..Default::default()
+    };
+    write_test_package(&path, &spec).unwrap();
+    let orig = std::fs::read(&path).unwrap();
+    assert!(Package::from_bytes(orig.clone(), "orig")
+        .unwrap()
+        .verify()
+        .unwrap()
+        .is_intact());
+    let detected = |bytes: Vec<u8>| -> bool {
+        match Package::from_bytes(bytes, "mutant") {
+            Err(_) => true,
+            Ok(p) => !p.verify().unwrap().is_intact(),
+        }
+    };
+    for at in 0..orig.len() {
+        for flip in [0x01u8, 0x80, 0xff] {
+            let mut b = orig.clone();
+            b[at] ^= flip;
+            assert!(detected(b), "change {flip:#x} at byte {at} went unnoticed");
+        }
+    }
+    for len in 0..orig.len() {
+        assert!(
+            Package::from_bytes(orig[..len].to_vec(), "cut").is_err(),
+            "truncation to {len}"
+        );
+    }
+    let mut longer = orig.clone();
+    longer.push(0);
+    assert!(Package::from_bytes(longer, "long").is_err());
+}
+
+#[test]
+fn verify_names_the_damaged_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("d.cloudloop");
+    write_test_package(&path, &TestSpec::default()).unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let p = Package::from_bytes(bytes.clone(), "d").unwrap();
+    let rec = p.chunk(2, 1, 1).record;
+    bytes[rec.offset as usize] ^= 0x10;
+    let p = Package::from_bytes(bytes, "d").unwrap();
+    let rep = p.verify().unwrap();
+    assert_eq!(rep.damage.len(), 1);
+    assert_eq!(rep.damage[0].what, "frame 2 attenuation chunk 1");
+    let mut dec = Decoder::new().unwrap();
+    let mut out = vec![0u8; rec.raw_len as usize];
+    let err = p.chunk(2, 1, 1).decode(&mut dec, &mut out).unwrap_err();
+    assert!(
+        err.to_string().contains("frame 2 attenuation chunk 1"),
+        "{err}"
+    );
+    assert!(p
+        .chunk(2, 1, 0)
+        .decode(
+            &mut dec,
+            &mut vec![0u8; p.chunk(2, 1, 0).record.raw_len as usize]
+        )
+        .is_ok());
+}
+
+#[test]
+fn missing_and_foreign_files_give_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.cloudloop");
+    let err = Package::open(&missing).unwrap_err().to_string();
+    assert!(
+        err.contains("missing.cloudloop") && err.contains("cannot open"),
+        "{err}"
+    );
+    let foreign = dir.path().join("foreign.cloudloop");
+    std::fs::write(&foreign, b"PK\x03\x04 this is a zip file, not a package").unwrap();
+    let err = Package::open(&foreign).unwrap_err().to_string();
+    assert!(
+        err.contains("foreign.cloudloop") && err.contains("bad magic"),
+        "{err}"
+    );
+    let empty = dir.path().join("empty.cloudloop");
+    std::fs::write(&empty, b"").unwrap();
+    assert!(Package::open(&empty)
+        .unwrap_err()
+        .to_string()
+        .contains("too short"));
+}
+
+#[test]
+fn truncation_while_mapped_is_reported_by_check_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.cloudloop");
+    write_test_package(&path, &TestSpec::default()).unwrap();
+    let p = Package::open(&path).unwrap();
+    assert!(p.is_mapped());
+    p.check_unchanged().unwrap();
+    let f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+    f.set_len(4096).unwrap();
+    let err = p.check_unchanged().unwrap_err();
+    assert!(matches!(err, Error::Changed { .. }), "{err}");
+    assert!(p.verify().is_err());
+}
+
+/// The committed golden package still opens, verifies, and inspects to the committed dump.
+/// Regenerate both with `CLOUDLOOP_UPDATE_GOLDEN=1 cargo test -p cloudloop-format golden`.
+#[test]
+fn golden_package() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
+    let pkg = dir.join("tiny.cloudloop");
+    let dump = dir.join("tiny.inspect.txt");
+    let spec = TestSpec {
+        dims: [4, 3, 5],
+        frames: 3,
+        bits: [8, 16],
+        chunk_slices: 2,
+        codec: Codec::Zstd,
+        seed: 42,
+    };
+    if std::env::var_os("CLOUDLOOP_UPDATE_GOLDEN").is_some() {
+        write_test_package(&pkg, &spec).unwrap();
+        let p = Package::open(&pkg).unwrap();
+        std::fs::write(&dump, Inspection::of(&p).to_text()).unwrap();
+    }
+    let p = Package::open(&pkg).expect("golden package opens");
+    assert!(p.verify().unwrap().is_intact());
+    assert_eq!(
+        Inspection::of(&p).to_text(),
+        std::fs::read_to_string(&dump).unwrap()
+    );
+    // The writer still produces exactly the committed bytes.
+    let tmp = tempfile::tempdir().unwrap();
+    let again = tmp.path().join("again.cloudloop");
+    let planes = write_test_package(&again, &spec).unwrap();
+    assert_eq!(
+        std::fs::read(&again).unwrap(),
+        std::fs::read(&pkg).unwrap(),
+        "format drifted: bump the version or regenerate"
+    );
+    assert_eq!(read_back(&p), planes);
+}
