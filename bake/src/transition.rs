@@ -413,9 +413,14 @@ fn normalise(p: &mut [f64]) {
     }
 }
 
-/// Drops options with probability below `threshold` (keeping the most probable one, ties: lowest
-/// index), renormalises.
+/// Probabilities below this are always dropped, so that every stored `f32` probability is a
+/// positive normal number (renormalisation only ever raises probabilities).
+const MIN_PROB: f64 = 1e-30;
+
+/// Drops options with probability below `threshold` (at least [`MIN_PROB`]), keeping the most
+/// probable one (ties: lowest index), renormalises.
 fn threshold_prune(opts: &mut Vec<(usize, f64)>, threshold: f64) {
+    let threshold = threshold.max(MIN_PROB);
     let best = opts
         .iter()
         .enumerate()
@@ -1117,6 +1122,23 @@ mod tests {
             let o = TransitionOptions { interval: m, sigma_factor: sf, prune_threshold: thr, alpha };
             let model = build_transitions(&d, n, &o).unwrap();
             check_model(&model, n, m)?;
+            // Every row keeps Schödl's ratios: P_a / P_b = exp(-(F_a - F_b) / sigma) with the
+            // future cost F = c + alpha V(j+m) (pruning and renormalising preserve ratios).
+            let fc = future_cost(&model.window_cost, n, m, alpha).unwrap();
+            let sigma = model.params.sigma;
+            for (i, r) in model.table.rows.iter().enumerate() {
+                let f = |j: u32| {
+                    let j = j as usize;
+                    let c = if j == i { 0.0 } else { model.window_cost[i * n + j] };
+                    c + alpha * fc.value[j + m]
+                };
+                for (a, &ja) in r.targets.iter().enumerate() {
+                    let (jb, pb) = (r.targets[0], r.probs[0]);
+                    let got = (r.probs[a] as f64 / pb as f64).ln();
+                    let want = -(f(ja) - f(jb)) / sigma;
+                    prop_assert!((got - want).abs() < 1e-4, "row {} {} vs {}: {} {}", i, ja, jb, got, want);
+                }
+            }
             let again = build_transitions(&d, n, &o).unwrap();
             prop_assert_eq!(&again.table, &model.table, "not deterministic");
             prop_assert_eq!(&again.params, &model.params);
