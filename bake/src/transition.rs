@@ -62,8 +62,10 @@ impl Default for TransitionOptions {
     ///   no-leap costs 0, so a leap of cost `D'` has relative weight `exp(-D'/sigma)`: with 0.1 a
     ///   leap at a tenth of the average window cost is taken about a third as often as the
     ///   continuation, one at half the average (weight `exp(-5)`) falls under the 1 % threshold.
-    ///   On the Mantaflow samples this keeps a few leaps per row at the period multiples; 0.05
-    ///   already keeps almost none on the noisier ones.
+    ///   Measured on `samples/mantaflow-steady` (60 frames, D = sum of squared density
+    ///   differences, m = 5): every component row keeps 1–3 leaps, all by whole emitter periods
+    ///   (±20 frames), ≈ 24 output frames between leaps; with 0.05 a third of the rows keep no
+    ///   leap (≈ 34 frames between leaps), with 0.2 ≈ 14.
     /// * `prune_threshold = 0.01`: removes options a player would practically never take.
     /// * `alpha = 0.99`: per-decision discount of the future cost, long-sighted enough that rows
     ///   several decisions before the end already prefer leaps leading back.
@@ -1132,6 +1134,14 @@ mod tests {
                     let c = if j == i { 0.0 } else { model.window_cost[i * n + j] };
                     c + alpha * fc.value[j + m]
                 };
+                // Component rows keep only leaps at local minima of F along j (Schödl §3.4).
+                if model.table.in_component[i] {
+                    let (lo, hi) = (m as u32, (n - 1 - m) as u32);
+                    for &j in r.targets.iter().filter(|&&j| j as usize != i) {
+                        prop_assert!(j == lo || f(j) <= f(j - 1), "row {} leap {} not a minimum", i, j);
+                        prop_assert!(j == hi || f(j) <= f(j + 1), "row {} leap {} not a minimum", i, j);
+                    }
+                }
                 for (a, &ja) in r.targets.iter().enumerate() {
                     let (jb, pb) = (r.targets[0], r.probs[0]);
                     let got = (r.probs[a] as f64 / pb as f64).ln();
