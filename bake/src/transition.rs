@@ -513,12 +513,18 @@ pub fn strongly_connected_components(adj: &[Vec<usize>]) -> Vec<usize> {
 /// The frames displayed with nonzero weight between decision `(i, j)` and the next decision
 /// (semantics of eq. 2): no leap shows `i..i+m-1`; a leap shows `j..j+m-1` plus the crossfade
 /// sources `i-m+1..i-1` and `j-m+1..j-1` (weights `k/m` and `1-k/m`, both nonzero). Ascending,
-/// without duplicates. Requires a valid option ([`is_valid_option`]).
+/// without duplicates. Meant for valid options ([`is_valid_option`]); others are clipped at
+/// frame 0 rather than panicking (and `m == 0` gives nothing).
 pub fn shown_frames(i: usize, j: usize, m: usize) -> Vec<usize> {
+    if m == 0 {
+        return Vec::new();
+    }
     let mut f: Vec<usize> = if i == j {
-        (i..i + m).collect()
+        (i..i.saturating_add(m)).collect()
     } else {
-        (j + 1 - m..j + m).chain(i + 1 - m..i).collect()
+        (j.saturating_sub(m - 1)..j.saturating_add(m))
+            .chain(i.saturating_sub(m - 1)..i)
+            .collect()
     };
     f.sort_unstable();
     f.dedup();
