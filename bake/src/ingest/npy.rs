@@ -1,0 +1,127 @@
+//! NumPy `.npy` frames via npyz.
+//!
+//! Axis convention (see the module docs of `ingest`): C order means shape `(nz, ny, nx)` and
+//! `arr[z][y][x]`; Fortran order means shape `(nx, ny, nz)` with the first axis fastest. Either
+//! way the stored element order is x fastest, so elements are taken in file order.
+
+use std::path::Path;
+
+use half::f16;
+use npyz::{DType, NpyFile, NpyHeader, Order, TypeChar};
+
+use super::vdb::guarded;
+use super::{check_voxels, IngestError};
+
+/// Element types we accept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Elem {
+    F16,
+    F32,
+    F64,
+    U8,
+}
+
+/// Checks the magic and that the declared header length fits the file, before npyz allocates it.
+fn check_preheader(bytes: &[u8]) -> Result<(), String> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err("not a .npy file (magic \\x93NUMPY missing)".to_owned());
+    }
+    let (len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(format!("unsupported .npy format version {v}")),
+    };
+    if bytes.len() - start < len {
+        return Err(format!(
+            "header of {len} bytes does not fit in the file ({} bytes; truncated?)",
+            bytes.len()
+        ));
+    }
+    Ok(())
+}
+
+/// Decodes a 3-D `.npy` array of f2/f4/f8/u1 (u1 mapped to `v / 255`) into `(dims, data)`.
+pub(super) fn decode(path: &Path, bytes: &[u8]) -> Result<([usize; 3], Vec<f32>), IngestError> {
+    let npy_err = |message: String| IngestError::Npy {
+        path: path.to_path_buf(),
+        message,
+    };
+    check_preheader(bytes).map_err(npy_err)?;
+    let mut rest: &[u8] = bytes;
+    let header = guarded("npyz", || NpyHeader::from_reader(&mut rest))
+        .map_err(npy_err)?
+        .map_err(|e| npy_err(format!("invalid header: {e}")))?;
+
+    let shape = header.shape().to_vec();
+    let [a, b, c] = shape[..] else {
+        return Err(npy_err(format!(
+            "expected a 3-D array, got shape {shape:?}"
+        )));
+    };
+    let dims64 = match header.order() {
+        Order::C => [c, b, a],
+        Order::Fortran => [a, b, c],
+    };
+    let n = check_voxels(path, "the array", dims64)?;
+    let dims = dims64.map(|d| d as usize);
+
+    let dtype = header.dtype();
+    let elem = match &dtype {
+        DType::Plain(ts) => match (ts.type_char(), ts.size_field()) {
+            (TypeChar::Float, 2) => Some(Elem::F16),
+            (TypeChar::Float, 4) => Some(Elem::F32),
+            (TypeChar::Float, 8) => Some(Elem::F64),
+            (TypeChar::Uint, 1) => Some(Elem::U8),
+            _ => None,
+        },
+        _ => None,
+    };
+    let Some(elem) = elem else {
+        return Err(npy_err(format!(
+            "unsupported dtype '{}' (expected float16, float32, float64 or uint8)",
+            dtype.descr()
+        )));
+    };
+    let item = match elem {
+        Elem::F16 => 2,
+        Elem::F32 => 4,
+        Elem::F64 => 8,
+        Elem::U8 => 1,
+    };
+    let need = n as u64 * item;
+    if rest.len() as u64 != need {
+        return Err(npy_err(format!(
+            "data has {} bytes, but shape {shape:?} of {} needs {need}",
+            rest.len(),
+            dtype.descr()
+        )));
+    }
+    let file = NpyFile::with_header(header, rest);
+    let read_err = |e: std::io::Error| npy_err(format!("reading data: {e}"));
+    let data = match elem {
+        Elem::F32 => file.into_vec::<f32>().map_err(read_err)?,
+        Elem::F16 => convert(file, n, |v: f16| v.to_f32()).map_err(read_err)?,
+        Elem::F64 => convert(file, n, |v: f64| v as f32).map_err(read_err)?,
+        Elem::U8 => convert(file, n, |v: u8| f32::from(v) / 255.0).map_err(read_err)?,
+    };
+    Ok((dims, data))
+}
+
+/// Reads `n` elements of `T` and converts each to f32 without an intermediate buffer.
+fn convert<T: npyz::Deserialize>(
+    file: NpyFile<&[u8]>,
+    n: usize,
+    f: impl Fn(T) -> f32,
+) -> std::io::Result<Vec<f32>> {
+    let reader = file
+        .data::<T>()
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))?;
+    let mut out = Vec::with_capacity(n);
+    for v in reader {
+        out.push(f(v?));
+    }
+    Ok(out)
+}
