@@ -309,6 +309,9 @@ pub enum IngestError {
         what: &'static str,
         dims: [u64; 3],
     },
+    /// An npy array or raw spec with a zero-length axis.
+    #[error("{}: volume {dims:?} has a zero-length axis", path.display())]
+    EmptyVolume { path: PathBuf, dims: [usize; 3] },
     /// Allocating a dense frame failed.
     #[error("{}: cannot allocate {bytes} bytes for a dense frame", path.display())]
     OutOfMemory { path: PathBuf, bytes: u64 },
@@ -389,7 +392,9 @@ pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
                 let reason = if matched == 0 {
                     "glob pattern matched no files".to_owned()
                 } else {
-                    format!("glob pattern matched {matched} file(s), none of them .vdb, .npy or .raw")
+                    format!(
+                        "glob pattern matched {matched} file(s), none of them .vdb, .npy or .raw"
+                    )
                 };
                 return Err(IngestError::NoInputs {
                     input: input.clone(),
@@ -409,8 +414,8 @@ pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
     Ok(found)
 }
 
-/// Sorts paths by natural order of their file names (digit runs compare as numbers), ties by
-/// the natural order of the whole path.
+/// Sorts paths by natural order of their file names (digit runs compare as numbers, letters
+/// case-insensitively), ties by the case-sensitive name, then by the natural order of the path.
 pub fn sort_natural(paths: &mut [PathBuf]) {
     let name = |p: &Path| {
         p.file_name()
@@ -418,7 +423,9 @@ pub fn sort_natural(paths: &mut [PathBuf]) {
             .unwrap_or_default()
     };
     paths.sort_by(|a, b| {
-        natord::compare(&name(a), &name(b))
+        let (na, nb) = (name(a), name(b));
+        natord::compare_ignore_case(&na, &nb)
+            .then_with(|| natord::compare(&na, &nb))
             .then_with(|| natord::compare(&a.to_string_lossy(), &b.to_string_lossy()))
     });
 }
@@ -514,8 +521,7 @@ fn load_all<B: Send>(
     paths: &[PathBuf],
     load: impl Fn(&Path) -> Result<Loaded<B>, IngestError> + Sync,
 ) -> Result<LoadedAll<B>, IngestError> {
-    let results: Vec<Result<Loaded<B>, IngestError>> =
-        paths.par_iter().map(|p| load(p)).collect();
+    let results: Vec<Result<Loaded<B>, IngestError>> = paths.par_iter().map(|p| load(p)).collect();
     let mut sources = Vec::with_capacity(results.len());
     let mut warnings = Vec::new();
     let mut bodies = Vec::with_capacity(results.len());
@@ -578,8 +584,16 @@ fn assemble_vdb(
             message: format!("index coordinate {v} of the union box is outside the i32 range"),
         })
     };
-    let min = [to_i32(lo[0], first)?, to_i32(lo[1], first)?, to_i32(lo[2], first)?];
-    let max = [to_i32(hi[0], last)?, to_i32(hi[1], last)?, to_i32(hi[2], last)?];
+    let min = [
+        to_i32(lo[0], first)?,
+        to_i32(lo[1], first)?,
+        to_i32(lo[2], first)?,
+    ];
+    let max = [
+        to_i32(hi[0], last)?,
+        to_i32(hi[1], last)?,
+        to_i32(hi[2], last)?,
+    ];
     let dims = [ext[0] as usize, ext[1] as usize, ext[2] as usize];
 
     let placed: Vec<Result<Vec<f32>, IngestError>> = owns
@@ -644,18 +658,27 @@ fn read_file(path: &Path) -> Result<(Vec<u8>, SourceInfo), IngestError> {
     Ok((bytes, source))
 }
 
+/// A decoded npy/raw frame: dims and dense data.
+type DenseBody = ([usize; 3], Vec<f32>);
+
 /// Reads, decodes and validates one npy (`raw == None`) or raw frame.
 fn load_dense_frame(
     path: &Path,
     raw: Option<RawSpec>,
     clamp: bool,
-) -> Result<Loaded<([usize; 3], Vec<f32>)>, IngestError> {
+) -> Result<Loaded<DenseBody>, IngestError> {
     let (bytes, source) = read_file(path)?;
     let (dims, mut data) = match raw {
         None => npy::decode(path, &bytes)?,
         Some(spec) => (spec.dims, raw::decode(path, &bytes, spec)?),
     };
     drop(bytes);
+    if dims.contains(&0) {
+        return Err(IngestError::EmptyVolume {
+            path: path.to_path_buf(),
+            dims,
+        });
+    }
     let mut warnings = Vec::new();
     validate_values(path, &mut data, dims, [0; 3], clamp, &mut warnings)?;
     Ok(Loaded {
@@ -705,7 +728,11 @@ fn validate_values(
         let x = i % dims[0];
         let y = (i / dims[0]) % dims[1];
         let z = i / (dims[0] * dims[1]);
-        [origin[0] + x as i64, origin[1] + y as i64, origin[2] + z as i64]
+        [
+            origin[0] + x as i64,
+            origin[1] + y as i64,
+            origin[2] + z as i64,
+        ]
     };
     let mut negatives = 0usize;
     let mut most_negative = 0.0f32;

@@ -81,7 +81,7 @@ pub(super) fn decode(path: &Path, bytes: &[u8]) -> Result<([usize; 3], Vec<f32>)
     };
     let Some(elem) = elem else {
         return Err(npy_err(format!(
-            "unsupported dtype '{}' (expected float16, float32, float64 or uint8)",
+            "unsupported dtype {} (expected float16, float32, float64 or uint8)",
             dtype.descr()
         )));
     };

@@ -22,13 +22,26 @@ fn fnv1a64_matches_published_vectors() {
 
 #[test]
 fn natural_sort_orders_digit_runs_numerically() {
-    let mut v: Vec<PathBuf> = ["b/frame_10.npy", "a/frame_2.npy", "frame_1.npy", "c/frame_2.npy"]
-        .iter()
-        .map(PathBuf::from)
-        .collect();
+    let mut v: Vec<PathBuf> = [
+        "b/frame_10.npy",
+        "a/frame_2.npy",
+        "frame_1.npy",
+        "c/frame_2.npy",
+    ]
+    .iter()
+    .map(PathBuf::from)
+    .collect();
     sort_natural(&mut v);
     let got: Vec<_> = v.iter().map(|p| p.to_string_lossy().into_owned()).collect();
-    assert_eq!(got, ["frame_1.npy", "a/frame_2.npy", "c/frame_2.npy", "b/frame_10.npy"]);
+    assert_eq!(
+        got,
+        [
+            "frame_1.npy",
+            "a/frame_2.npy",
+            "c/frame_2.npy",
+            "b/frame_10.npy"
+        ]
+    );
 }
 
 #[test]
@@ -49,7 +62,10 @@ fn guarded_turns_panics_into_errors_on_any_thread() {
             .unwrap_err()
         })
         .collect();
-    assert!(errs.iter().all(|e| e.contains("index out of bounds")), "{errs:?}");
+    assert!(
+        errs.iter().all(|e| e.contains("index out of bounds")),
+        "{errs:?}"
+    );
     // Outside guarded, panics still propagate normally.
     let outside = std::panic::catch_unwind(|| vdb::guarded("lib", || 1).map(|_| panic!("x")));
     assert!(outside.is_err());
@@ -61,7 +77,10 @@ fn descriptors_of_a_real_file() {
     let grids = vdb::parse_descriptors(&bytes).unwrap();
     let mut names: Vec<_> = grids.iter().map(|g| g.name.as_str()).collect();
     names.sort();
-    assert_eq!(names, ["density", "flame", "shadow", "temperature", "velocity"]);
+    assert_eq!(
+        names,
+        ["density", "flame", "shadow", "temperature", "velocity"]
+    );
     let d = grids.iter().find(|g| g.name == "density").unwrap();
     assert_eq!(d.type_name, "Tree_float_5_4_3_HalfFloat");
     assert!(d.half);
@@ -89,7 +108,9 @@ fn leaf_sized_tiles_of_a_real_grid_fill_their_extent() {
     let g = reader.read_grid::<f32>("shadow").unwrap();
     let items: Vec<_> = g.iter().collect();
     assert_eq!(items.len(), 96);
-    assert!(items.iter().all(|(_, v, l)| *l == vdb_rs::VdbLevel::Node3 && *v == -1.0));
+    assert!(items
+        .iter()
+        .all(|(_, v, l)| *l == vdb_rs::VdbLevel::Node3 && *v == -1.0));
 
     let f = vdb::read_float_grid(&path, &bytes, "shadow").unwrap();
     let o = f.own.unwrap();
@@ -111,17 +132,26 @@ fn empty_real_grid_reads_as_none() {
 
 #[test]
 fn header_parser_rejects_garbage_without_panicking() {
-    assert!(vdb::parse_descriptors(b"").unwrap_err().contains("not an OpenVDB file"));
-    assert!(vdb::parse_descriptors(b"hello world, no vdb").unwrap_err().contains("magic"));
+    assert!(vdb::parse_descriptors(b"")
+        .unwrap_err()
+        .contains("not an OpenVDB file"));
+    assert!(vdb::parse_descriptors(b"hello world, no vdb")
+        .unwrap_err()
+        .contains("magic"));
     let bytes = std::fs::read(sample("mantaflow-plume", "fluid_data_0016.vdb")).unwrap();
     // Every prefix cut inside the header/descriptor region is an error, never a panic.
     for len in 0..600 {
-        assert!(vdb::parse_descriptors(&bytes[..len]).is_err(), "prefix {len}");
+        assert!(
+            vdb::parse_descriptors(&bytes[..len]).is_err(),
+            "prefix {len}"
+        );
     }
     // Wrong version.
     let mut v = bytes.clone();
     v[8..12].copy_from_slice(&300u32.to_le_bytes());
-    assert!(vdb::parse_descriptors(&v).unwrap_err().contains("version 300"));
+    assert!(vdb::parse_descriptors(&v)
+        .unwrap_err()
+        .contains("version 300"));
 }
 
 #[test]

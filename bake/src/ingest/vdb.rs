@@ -286,7 +286,9 @@ pub(super) fn parse_descriptors(b: &[u8]) -> Result<Vec<GridDesc>, String> {
         let what = format!("grid '{name}' header");
         let compression = g.u32(&what)?;
         if compression & !0x7 != 0 {
-            return Err(format!("grid '{name}': invalid compression flags {compression:#x}"));
+            return Err(format!(
+                "grid '{name}': invalid compression flags {compression:#x}"
+            ));
         }
         let meta = read_meta(&mut g, &what)?;
         if grids.iter().any(|d| d.name == name) {
@@ -341,7 +343,8 @@ pub(super) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInfo, String> 
             ))
         }
     };
-    if !voxel_size.iter().all(|v| v.is_finite() && *v > 0.0) || !translation.iter().all(|v| v.is_finite())
+    if !voxel_size.iter().all(|v| v.is_finite() && *v > 0.0)
+        || !translation.iter().all(|v| v.is_finite())
     {
         return Err(format!(
             "grid '{}': invalid transform (voxel size {voxel_size:?}, translation {translation:?})",
@@ -406,7 +409,12 @@ fn install_quiet_hook() {
                 previous(info);
                 return;
             }
-            let msg = info.payload_as_str().unwrap_or("(non-string panic payload)");
+            let payload = info.payload();
+            let msg = payload
+                .downcast_ref::<&str>()
+                .copied()
+                .or_else(|| payload.downcast_ref::<String>().map(String::as_str))
+                .unwrap_or("(non-string panic payload)");
             let text = match info.location() {
                 Some(l) => format!("{msg} (at {}:{})", l.file(), l.line()),
                 None => msg.to_owned(),
@@ -434,7 +442,9 @@ pub(super) fn guarded<T>(library: &str, f: impl FnOnce() -> T) -> Result<T, Stri
 
 fn describe(e: &ParseError) -> String {
     match e {
-        ParseError::IoError(io) => format!("vdb-rs: read failed: {io} (truncated or corrupt file?)"),
+        ParseError::IoError(io) => {
+            format!("vdb-rs: read failed: {io} (truncated or corrupt file?)")
+        }
         other => format!("vdb-rs: {other}"),
     }
 }
@@ -477,9 +487,9 @@ impl BBox {
         }
     }
     fn add_cube(&mut self, c: [i64; 3], e: i64) {
-        for a in 0..3 {
-            self.lo[a] = self.lo[a].min(c[a]);
-            self.hi[a] = self.hi[a].max(c[a] + e - 1);
+        for ((lo, hi), &v) in self.lo.iter_mut().zip(&mut self.hi).zip(&c) {
+            *lo = (*lo).min(v);
+            *hi = (*hi).max(v + e - 1);
         }
     }
     fn is_empty(&self) -> bool {
@@ -504,7 +514,11 @@ fn fill_cube(o: &mut OwnBox, c: [i64; 3], e: i64, v: f32) {
 
 /// Reads the float grid `grid` of an in-memory VDB file into a dense box over its own active
 /// voxels and tiles (no value validation here; see `super::validate_values`).
-pub(super) fn read_float_grid(path: &Path, bytes: &[u8], grid: &str) -> Result<VdbFrame, IngestError> {
+pub(super) fn read_float_grid(
+    path: &Path,
+    bytes: &[u8],
+    grid: &str,
+) -> Result<VdbFrame, IngestError> {
     let vdb_err = |message: String| IngestError::Vdb {
         path: path.to_path_buf(),
         message,
@@ -520,7 +534,10 @@ pub(super) fn read_float_grid(path: &Path, bytes: &[u8], grid: &str) -> Result<V
         });
     };
     let half_by_type = desc.type_name.ends_with(HALF_SUFFIX);
-    let base_type = desc.type_name.strip_suffix(HALF_SUFFIX).unwrap_or(&desc.type_name);
+    let base_type = desc
+        .type_name
+        .strip_suffix(HALF_SUFFIX)
+        .unwrap_or(&desc.type_name);
     if base_type != FLOAT_TREE {
         if base_type.starts_with("Tree_float_") {
             return Err(vdb_err(format!(
@@ -548,70 +565,79 @@ pub(super) fn read_float_grid(path: &Path, bytes: &[u8], grid: &str) -> Result<V
     }
     let root = parse_root(bytes, desc).map_err(vdb_err)?;
 
-    let read = guarded("vdb-rs", || -> Result<(Option<OwnBox>, u64), IngestError> {
-        let mut reader = VdbReader::new(Cursor::new(bytes)).map_err(|e| vdb_err(describe(&e)))?;
-        let g = reader
-            .read_grid::<f32>(grid)
-            .map_err(|e| vdb_err(describe(&e)))?;
-        if g.tree.root_nodes.len() != root.children as usize {
-            return Err(vdb_err(format!(
-                "vdb-rs read {} root children of grid '{grid}', the root header says {}",
-                g.tree.root_nodes.len(),
-                root.children
-            )));
-        }
-        // Pass 1: bounding box and active-voxel count (tiles count their whole extent).
-        let mut bbox = BBox::new();
-        let mut active: u64 = 0;
-        for (p, _, level) in g.iter() {
-            let c = index_coord(p.to_array()).map_err(vdb_err)?;
-            let e = level_extent(level);
-            bbox.add_cube(c, e);
-            active += (e * e * e) as u64;
-        }
-        for (c, _) in &root.active_tiles {
-            bbox.add_cube(c.map(i64::from), ROOT_TILE_EXTENT);
-            active = active.saturating_add((ROOT_TILE_EXTENT as u64).pow(3));
-        }
-        if bbox.is_empty() {
-            return Ok((None, 0));
-        }
-        let ext = [
-            (bbox.hi[0] - bbox.lo[0] + 1) as u64,
-            (bbox.hi[1] - bbox.lo[1] + 1) as u64,
-            (bbox.hi[2] - bbox.lo[2] + 1) as u64,
-        ];
-        if bbox.lo.iter().chain(&bbox.hi).any(|&v| i32::try_from(v).is_err()) {
-            return Err(vdb_err(format!(
-                "grid '{grid}': active box {:?}..{:?} leaves the i32 index range",
-                bbox.lo, bbox.hi
-            )));
-        }
-        let n = check_voxels(path, "the grid's active bounding box", ext)?;
-        let mut own = OwnBox {
-            min: bbox.lo,
-            dims: [ext[0] as usize, ext[1] as usize, ext[2] as usize],
-            data: alloc_zeroed(n, path)?,
-        };
-        // Pass 2: fill.
-        for (c, v) in &root.active_tiles {
-            fill_cube(&mut own, c.map(i64::from), ROOT_TILE_EXTENT, *v);
-        }
-        for (p, v, level) in g.iter() {
-            let c = index_coord(p.to_array()).map_err(vdb_err)?;
-            match level {
-                VdbLevel::Voxel => {
-                    let [nx, ny, _] = own.dims;
-                    let x = (c[0] - own.min[0]) as usize;
-                    let y = (c[1] - own.min[1]) as usize;
-                    let z = (c[2] - own.min[2]) as usize;
-                    own.data[x + nx * (y + ny * z)] = v;
-                }
-                tile => fill_cube(&mut own, c, level_extent(tile), v),
+    let read = guarded(
+        "vdb-rs",
+        || -> Result<(Option<OwnBox>, u64), IngestError> {
+            let mut reader =
+                VdbReader::new(Cursor::new(bytes)).map_err(|e| vdb_err(describe(&e)))?;
+            let g = reader
+                .read_grid::<f32>(grid)
+                .map_err(|e| vdb_err(describe(&e)))?;
+            if g.tree.root_nodes.len() != root.children as usize {
+                return Err(vdb_err(format!(
+                    "vdb-rs read {} root children of grid '{grid}', the root header says {}",
+                    g.tree.root_nodes.len(),
+                    root.children
+                )));
             }
-        }
-        Ok((Some(own), active))
-    });
+            // Pass 1: bounding box and active-voxel count (tiles count their whole extent).
+            let mut bbox = BBox::new();
+            let mut active: u64 = 0;
+            for (p, _, level) in g.iter() {
+                let c = index_coord(p.to_array()).map_err(vdb_err)?;
+                let e = level_extent(level);
+                bbox.add_cube(c, e);
+                active += (e * e * e) as u64;
+            }
+            for (c, _) in &root.active_tiles {
+                bbox.add_cube(c.map(i64::from), ROOT_TILE_EXTENT);
+                active = active.saturating_add((ROOT_TILE_EXTENT as u64).pow(3));
+            }
+            if bbox.is_empty() {
+                return Ok((None, 0));
+            }
+            let ext = [
+                (bbox.hi[0] - bbox.lo[0] + 1) as u64,
+                (bbox.hi[1] - bbox.lo[1] + 1) as u64,
+                (bbox.hi[2] - bbox.lo[2] + 1) as u64,
+            ];
+            if bbox
+                .lo
+                .iter()
+                .chain(&bbox.hi)
+                .any(|&v| i32::try_from(v).is_err())
+            {
+                return Err(vdb_err(format!(
+                    "grid '{grid}': active box {:?}..{:?} leaves the i32 index range",
+                    bbox.lo, bbox.hi
+                )));
+            }
+            let n = check_voxels(path, "the grid's active bounding box", ext)?;
+            let mut own = OwnBox {
+                min: bbox.lo,
+                dims: [ext[0] as usize, ext[1] as usize, ext[2] as usize],
+                data: alloc_zeroed(n, path)?,
+            };
+            // Pass 2: fill.
+            for (c, v) in &root.active_tiles {
+                fill_cube(&mut own, c.map(i64::from), ROOT_TILE_EXTENT, *v);
+            }
+            for (p, v, level) in g.iter() {
+                let c = index_coord(p.to_array()).map_err(vdb_err)?;
+                match level {
+                    VdbLevel::Voxel => {
+                        let [nx, ny, _] = own.dims;
+                        let x = (c[0] - own.min[0]) as usize;
+                        let y = (c[1] - own.min[1]) as usize;
+                        let z = (c[2] - own.min[2]) as usize;
+                        own.data[x + nx * (y + ny * z)] = v;
+                    }
+                    tile => fill_cube(&mut own, c, level_extent(tile), v),
+                }
+            }
+            Ok((Some(own), active))
+        },
+    );
     let (own, active) = read.map_err(vdb_err)??;
 
     let mut warnings = Vec::new();
