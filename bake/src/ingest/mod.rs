@@ -3,8 +3,8 @@
 //! Three input kinds, one kind per sequence:
 //!
 //! * **OpenVDB** (`.vdb`, one file per frame, e.g. Mantaflow's `fluid_data_0016.vdb`), read with
-//!   `vdb-rs` 0.6 behind a defensive header parser and a panic guard (see [`vdb`](self) notes in
-//!   the module source). The named float grid (default `density`) is read; its active voxels and
+//!   `vdb-rs` 0.6 behind a defensive header parser and a panic guard (what vdb-rs does and does
+//!   not check is documented at the top of `ingest/vdb.rs`). The named float grid (default `density`) is read; its active voxels and
 //!   active tiles are the data, inactive voxels are 0. Frames are baked over the **union** of the
 //!   active bounding boxes of all frames ([`Sequence::union_box`], [`Sequence::index_origin`]).
 //! * **NumPy** (`.npy`), 3-D arrays of `f4`, `f8`, `f2` or `u1` (u8 is mapped to `v / 255`).
