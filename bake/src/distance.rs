@@ -1,1 +1,469 @@
-//! TODO
+//! Frame-to-frame distances, eq. 1 of the paper: `D_ij = Σ_p (V_i(p) - V_j(p))²`.
+//!
+//! [`distance_matrix`] is the production kernel: it computes the differences directly (no Gram
+//! form `|V_i|² + |V_j|² - 2 V_i·V_j`, which cancels catastrophically for near-identical frames),
+//! register/L1-blocked over 4×2 frame pairs and 32 f32 voxel lanes, cache-blocked over voxels,
+//! and parallel with rayon over (frame tile pair, voxel segment) tasks.
+//!
+//! Precision: all terms are non-negative, so relative errors do not grow by cancellation; what
+//! matters is how many f32 roundings a term passes through. A difference of two f32 is exact when
+//! the values are close (Sterbenz) and otherwise rounded once; squaring rounds once; each lane sums
+//! 4 squares pairwise (2 roundings) and adds that to its f32 accumulator at most 4 times (3
+//! roundings, the first add is to 0) before the lane is flushed into f64. Hence every D_ij has
+//! relative error ≤ 7·2⁻²⁴ ≈ 4.2e-7 (to first order) against exact arithmetic; the f64
+//! accumulation adds nothing visible. Identical frames give exactly 0. [`distance_matrix_naive`]
+//! is the plain f64 reference.
+//!
+//! The result does not depend on the number of rayon threads: the task decomposition depends only
+//! on the frame count and length, and partial sums are combined in a fixed order.
+
+use rayon::prelude::*;
+
+/// Independent f32 accumulator lanes per pair (the vectorised dimension of the micro-kernel).
+const LANES: usize = 32;
+/// Squared differences each lane sums per sub-block (pairwise, in registers).
+const TERMS: usize = 4;
+/// Voxels per sub-block, the granularity of the vector kernel.
+const SUB: usize = LANES * TERMS;
+/// Sub-blocks accumulated in f32 before the lanes are flushed into f64 (bounds the f32 error).
+const FLUSH: usize = 4;
+/// Micro-tile: MR rows (frames i) × NR columns (frames j) of pairs held in registers.
+const MR: usize = 4;
+const NR: usize = 2;
+/// Frames per side of a macro tile (a tile pair's voxel block must stay in L2).
+const TILE: usize = 32;
+/// Voxels per cache block: 2·TILE frames × BLOCK voxels × 4 bytes = 256 KiB.
+const BLOCK: usize = 1024;
+/// Aim for at least this many parallel tasks (independent of the actual thread count, so the
+/// floating-point summation order, and hence the result, is reproducible).
+const TARGET_TASKS: usize = 128;
+/// Do not split a tile pair's voxels into segments shorter than this.
+const MIN_SEGMENT: usize = 16 * BLOCK;
+
+/// Eq. 1, production kernel: the n×n matrix `D_ij = Σ_p (V_i(p) - V_j(p))²`, row-major,
+/// symmetric, exactly 0 on the diagonal, for `n = frames.len()` frames.
+///
+/// Precondition (programmer error, asserted): all frames have the same length — the ingest
+/// guarantees it. `n = 0` gives an empty vector, `n = 1` gives `[0.0]`.
+///
+/// Agrees with [`distance_matrix_naive`] to better than 1e-6 relative per entry (see the module
+/// documentation for the bound), also for nearly identical frames.
+pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
+    let n = frames.len();
+    let voxels = check_lengths(frames);
+    let mut d = vec![0.0f64; n * n];
+    if n < 2 || voxels == 0 {
+        return d;
+    }
+
+    let tiles = n.div_ceil(TILE);
+    let tile_pairs: Vec<(usize, usize)> = (0..tiles)
+        .flat_map(|bi| (bi..tiles).map(move |bj| (bi, bj)))
+        .collect();
+    let main = voxels - voxels % SUB; // voxels handled by the vector kernel
+    let segments = if main == 0 {
+        1
+    } else {
+        TARGET_TASKS
+            .div_ceil(tile_pairs.len())
+            .min(main.div_ceil(MIN_SEGMENT))
+            .max(1)
+    };
+    // Segment boundaries, multiples of SUB; the last segment also owns the scalar tail.
+    let seg_len = main.div_ceil(segments).div_ceil(SUB) * SUB;
+    let bounds: Vec<(usize, usize)> = (0..segments)
+        .map(|s| ((s * seg_len).min(main), ((s + 1) * seg_len).min(main)))
+        .collect();
+
+    let tasks: Vec<(usize, usize)> = (0..tile_pairs.len())
+        .flat_map(|t| (0..segments).map(move |s| (t, s)))
+        .collect();
+    let partials: Vec<Vec<f64>> = tasks
+        .par_iter()
+        .map(|&(t, s)| {
+            let (bi, bj) = tile_pairs[t];
+            let (lo, hi) = bounds[s];
+            let tail = if s + 1 == segments {
+                main..voxels
+            } else {
+                0..0
+            };
+            tile_partial(frames, bi, bj, lo..hi, tail)
+        })
+        .collect();
+
+    // Combine in task order (deterministic), upper triangle only, then mirror.
+    for (&(t, _), part) in tasks.iter().zip(&partials) {
+        let (bi, bj) = tile_pairs[t];
+        for (ti, row) in part.chunks_exact(TILE).enumerate() {
+            let i = bi * TILE + ti;
+            for (tj, &v) in row.iter().enumerate() {
+                let j = bj * TILE + tj;
+                if i < j && j < n {
+                    d[i * n + j] += v;
+                }
+            }
+        }
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            d[j * n + i] = d[i * n + j];
+        }
+    }
+    d
+}
+
+/// Eq. 1, reference: the plain double loop over pairs in f64 (used by tests and benchmarks).
+/// Same layout, preconditions and edge cases as [`distance_matrix`].
+pub fn distance_matrix_naive(frames: &[&[f32]]) -> Vec<f64> {
+    let n = frames.len();
+    check_lengths(frames);
+    let mut d = vec![0.0f64; n * n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let mut sum = 0.0f64;
+            for (&a, &b) in frames[i].iter().zip(frames[j]) {
+                let diff = f64::from(a) - f64::from(b);
+                sum += diff * diff;
+            }
+            d[i * n + j] = sum;
+            d[j * n + i] = sum;
+        }
+    }
+    d
+}
+
+/// Floating-point operations of eq. 1 for `n` frames of `voxels` voxels, as benchmarks count
+/// them: 3 per distinct unordered pair and voxel (subtract, multiply, add), `3·n(n-1)/2·voxels`.
+/// Diagonal entries and the mirrored half are not counted (neither kernel computes them).
+pub fn distance_flops(n: usize, voxels: usize) -> f64 {
+    let n = n as f64;
+    3.0 * n * (n - 1.0).max(0.0) / 2.0 * voxels as f64
+}
+
+fn check_lengths(frames: &[&[f32]]) -> usize {
+    let voxels = frames.first().map_or(0, |f| f.len());
+    for (k, f) in frames.iter().enumerate() {
+        assert_eq!(
+            f.len(),
+            voxels,
+            "distance_matrix: frame {k} has {} voxels but frame 0 has {voxels}; all frames must have equal length",
+            f.len()
+        );
+    }
+    voxels
+}
+
+/// Partial sums of one tile pair (rows from tile `bi`, columns from tile `bj`, `bi ≤ bj`) over the
+/// vector-kernel voxel range `range` (multiples of SUB) plus the scalar voxel range `tail`.
+/// Returns TILE×TILE sums; entries with i ≥ j or beyond n are garbage/zero and ignored.
+fn tile_partial(
+    frames: &[&[f32]],
+    bi: usize,
+    bj: usize,
+    range: std::ops::Range<usize>,
+    tail: std::ops::Range<usize>,
+) -> Vec<f64> {
+    let n = frames.len();
+    let rows: Vec<usize> = (bi * TILE..((bi + 1) * TILE).min(n)).collect();
+    let cols: Vec<usize> = (bj * TILE..((bj + 1) * TILE).min(n)).collect();
+    let mut out = vec![0.0f64; TILE * TILE];
+    let diagonal = bi == bj;
+
+    let mut start = range.start;
+    while start < range.end {
+        let end = (start + BLOCK).min(range.end);
+        for iq in (0..rows.len()).step_by(MR) {
+            // Pad a partial micro-tile by repeating the last valid frame; padded results are dropped.
+            let ri: [usize; MR] = std::array::from_fn(|k| rows[(iq + k).min(rows.len() - 1)]);
+            let a: [&[f32]; MR] = std::array::from_fn(|k| &frames[ri[k]][start..end]);
+            for jp in (0..cols.len()).step_by(NR) {
+                // On a diagonal tile, skip micro-tiles without any pair i < j.
+                if diagonal && jp + NR - 1 <= iq {
+                    continue;
+                }
+                let cj: [usize; NR] = std::array::from_fn(|k| cols[(jp + k).min(cols.len() - 1)]);
+                let b: [&[f32]; NR] = std::array::from_fn(|k| &frames[cj[k]][start..end]);
+                let sums = micro_kernel(a, b);
+                for (ki, &iv) in ri.iter().enumerate() {
+                    for (kj, &jv) in cj.iter().enumerate() {
+                        if iq + ki < rows.len() && jp + kj < cols.len() && iv < jv {
+                            out[(iq + ki) * TILE + jp + kj] += sums[ki * NR + kj];
+                        }
+                    }
+                }
+            }
+        }
+        start = end;
+    }
+
+    if !tail.is_empty() {
+        for (ti, &i) in rows.iter().enumerate() {
+            for (tj, &j) in cols.iter().enumerate() {
+                if i < j {
+                    let mut sum = 0.0f64;
+                    for (&x, &y) in frames[i][tail.clone()].iter().zip(&frames[j][tail.clone()]) {
+                        let diff = f64::from(x) - f64::from(y);
+                        sum += diff * diff;
+                    }
+                    out[ti * TILE + tj] += sum;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Splits a sub-block of SUB voxels into TERMS lane rows of LANES voxels.
+#[inline(always)]
+fn split(block: &[f32]) -> [&[f32; LANES]; TERMS] {
+    std::array::from_fn(|t| {
+        block[t * LANES..(t + 1) * LANES]
+            .try_into()
+            .expect("sub-block of SUB voxels")
+    })
+}
+
+#[inline(always)]
+fn sq(x: f32, y: f32) -> f32 {
+    let d = x - y;
+    d * d
+}
+
+/// Register/L1-blocked kernel: `Σ_p (a_i(p) - b_j(p))²` for the MR×NR = 4×2 pairs over slices
+/// whose common length is a multiple of SUB.
+///
+/// Each sub-block of SUB voxels is viewed as TERMS rows of LANES voxels; lane `v` of a pair adds the
+/// pairwise sum of its TERMS squared differences. The lane loop is a plain element-wise loop over
+/// fixed-size arrays, which LLVM vectorises (4 or 8 f32 per instruction), and the six input rows
+/// are loaded once for all eight pairs. After FLUSH sub-blocks the f32 lanes are added to f64
+/// lanes, so no f32 lane ever sums more than TERMS·FLUSH terms.
+#[inline(never)]
+fn micro_kernel(a: [&[f32]; MR], b: [&[f32]; NR]) -> [f64; MR * NR] {
+    let len = a[0].len();
+    debug_assert!(len % SUB == 0);
+    let mut acc64 = [[0.0f64; LANES]; MR * NR];
+    let mut acc = [[0.0f32; LANES]; MR * NR];
+    let mut pending = 0;
+    let mut s = 0;
+    while s < len {
+        let [x0, x1, x2, x3] = a.map(|row| split(&row[s..s + SUB]));
+        let [y0, y1] = b.map(|row| split(&row[s..s + SUB]));
+        let [c0, c1, c2, c3, c4, c5, c6, c7] = &mut acc;
+        for v in 0..LANES {
+            macro_rules! add_terms {
+                ($c:ident, $x:ident, $y:ident) => {
+                    $c[v] += (sq($x[0][v], $y[0][v]) + sq($x[1][v], $y[1][v]))
+                        + (sq($x[2][v], $y[2][v]) + sq($x[3][v], $y[3][v]));
+                };
+            }
+            add_terms!(c0, x0, y0);
+            add_terms!(c1, x0, y1);
+            add_terms!(c2, x1, y0);
+            add_terms!(c3, x1, y1);
+            add_terms!(c4, x2, y0);
+            add_terms!(c5, x2, y1);
+            add_terms!(c6, x3, y0);
+            add_terms!(c7, x3, y1);
+        }
+        s += SUB;
+        pending += 1;
+        if pending == FLUSH || s >= len {
+            for (lanes64, lanes32) in acc64.iter_mut().zip(acc.iter_mut()) {
+                for (x, y) in lanes64.iter_mut().zip(lanes32.iter_mut()) {
+                    *x += f64::from(*y);
+                    *y = 0.0;
+                }
+            }
+            pending = 0;
+        }
+    }
+    acc64.map(|lanes| lanes.iter().sum())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// SplitMix64: small deterministic generator for test data.
+    struct Rng(u64);
+    impl Rng {
+        fn next_u64(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        }
+        fn unit(&mut self) -> f32 {
+            (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+        }
+    }
+
+    fn random_frames(n: usize, voxels: usize, seed: u64) -> Vec<Vec<f32>> {
+        let mut rng = Rng(seed);
+        (0..n)
+            .map(|_| (0..voxels).map(|_| rng.unit() * 2.0 - 0.5).collect())
+            .collect()
+    }
+
+    fn refs(frames: &[Vec<f32>]) -> Vec<&[f32]> {
+        frames.iter().map(Vec::as_slice).collect()
+    }
+
+    fn assert_close(fast: &[f64], naive: &[f64], n: usize, what: &str) {
+        assert_eq!(fast.len(), n * n, "{what}: length");
+        assert_eq!(naive.len(), n * n, "{what}: naive length");
+        for i in 0..n {
+            for j in 0..n {
+                let (f, r) = (fast[i * n + j], naive[i * n + j]);
+                assert!(
+                    (f - r).abs() <= 1e-6 * r.abs(),
+                    "{what}: D[{i}][{j}] = {f} but naive {r} (rel {:e})",
+                    (f - r).abs() / r.abs()
+                );
+            }
+        }
+    }
+
+    fn assert_structure(d: &[f64], n: usize) {
+        for i in 0..n {
+            assert_eq!(d[i * n + i], 0.0, "diagonal {i}");
+            for j in 0..n {
+                assert_eq!(d[i * n + j], d[j * n + i], "symmetry {i} {j}");
+                assert!(d[i * n + j] >= 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn matches_naive_on_random_frames() {
+        for (k, &(n, voxels)) in [
+            (1, 1000),
+            (2, 1000),
+            (5, 4099),
+            (17, 1000),
+            (17, 4099),
+            (3, 7),
+            (9, 64),
+            (6, 63),
+            (40, 2500),
+            (33, 40_000),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let frames = random_frames(n, voxels, 7 + k as u64);
+            let r = refs(&frames);
+            let fast = distance_matrix(&r);
+            let naive = distance_matrix_naive(&r);
+            assert_close(&fast, &naive, n, &format!("n={n} N={voxels}"));
+            assert_structure(&fast, n);
+            assert_structure(&naive, n);
+            if n >= 2 {
+                // Sanity of the reference itself: one entry recomputed independently.
+                let (i, j) = (n - 1, 0);
+                let direct: f64 = frames[i]
+                    .iter()
+                    .zip(&frames[j])
+                    .map(|(&x, &y)| (f64::from(x) - f64::from(y)).powi(2))
+                    .sum();
+                assert!((naive[i * n + j] - direct).abs() <= 1e-12 * direct);
+                assert!(direct > 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn near_identical_frames_keep_relative_precision() {
+        // Large common values, differences in a few voxels of 1e-3: the Gram form would lose
+        // everything here (|V|² ≈ 1e6·N vs D ≈ 1e-6).
+        let voxels = 4099;
+        let base: Vec<f32> = random_frames(1, voxels, 99)
+            .remove(0)
+            .iter()
+            .map(|v| 500.0 + v)
+            .collect();
+        let n = 7;
+        let mut frames = vec![base.clone(); n];
+        for (f, frame) in frames.iter_mut().enumerate().skip(1) {
+            for k in 0..f {
+                let p = (k * 977 + f * 131) % voxels;
+                frame[p] += 1e-3 * (k + 1) as f32;
+            }
+        }
+        let r = refs(&frames);
+        let fast = distance_matrix(&r);
+        let naive = distance_matrix_naive(&r);
+        assert_close(&fast, &naive, n, "near-identical");
+        assert_structure(&fast, n);
+        for j in 1..n {
+            assert!(
+                naive[j] > 0.0 && naive[j] < 1e-3,
+                "D[0][{j}] = {}",
+                naive[j]
+            );
+        }
+    }
+
+    #[test]
+    fn identical_frames_are_exactly_zero_and_edge_cases() {
+        let frames = vec![random_frames(1, 300, 5).remove(0); 5];
+        let d = distance_matrix(&refs(&frames));
+        assert!(d.iter().all(|&v| v == 0.0));
+        assert!(distance_matrix(&[]).is_empty());
+        assert_eq!(distance_matrix(&[&[1.0, 2.0]]), vec![0.0]);
+        let empty: [&[f32]; 3] = [&[], &[], &[]];
+        assert_eq!(distance_matrix(&empty), vec![0.0; 9]);
+        // Known value: (1-4)² + (2-6)² = 25.
+        assert_eq!(
+            distance_matrix(&[&[1.0, 2.0], &[4.0, 6.0]]),
+            vec![0.0, 25.0, 25.0, 0.0]
+        );
+    }
+
+    #[test]
+    #[should_panic(expected = "all frames must have equal length")]
+    fn unequal_lengths_are_a_programmer_error() {
+        distance_matrix(&[&[1.0, 2.0], &[1.0]]);
+    }
+
+    #[test]
+    fn flop_count() {
+        assert_eq!(distance_flops(0, 10), 0.0);
+        assert_eq!(distance_flops(1, 10), 0.0);
+        assert_eq!(distance_flops(4, 10), 3.0 * 6.0 * 10.0);
+    }
+
+    /// Manual timing, not part of the suite: `cargo test -p cloudloop-bake --lib distance::tests::bench -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn bench_distance() {
+        let (n, voxels) = (32, 64 * 64 * 64);
+        let frames = random_frames(n, voxels, 1);
+        let r = refs(&frames);
+        let flops = distance_flops(n, voxels);
+        distance_matrix(&r[..2]); // start the rayon pool outside the timing
+        let t = std::time::Instant::now();
+        let fast = distance_matrix(&r);
+        let tf = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        let naive = distance_matrix_naive(&r);
+        let tn = t.elapsed().as_secs_f64();
+        assert_close(&fast, &naive, n, "bench");
+        let max_rel = fast
+            .iter()
+            .zip(&naive)
+            .filter(|(_, &r)| r > 0.0)
+            .map(|(&f, &r)| (f - r).abs() / r)
+            .fold(0.0f64, f64::max);
+        println!(
+            "distance {n}x{voxels}: blocked {:.1} ms {:.2} GFLOP/s, naive {:.1} ms {:.2} GFLOP/s, {} threads, max rel err {max_rel:.1e}",
+            tf * 1e3,
+            flops / tf * 1e-9,
+            tn * 1e3,
+            flops / tn * 1e-9,
+            rayon::current_num_threads()
+        );
+    }
+}
