@@ -397,12 +397,8 @@ mod tests {
         let naive = distance_matrix_naive(&r);
         assert_close(&fast, &naive, n, "near-identical");
         assert_structure(&fast, n);
-        for j in 1..n {
-            assert!(
-                naive[j] > 0.0 && naive[j] < 1e-3,
-                "D[0][{j}] = {}",
-                naive[j]
-            );
+        for (j, &v) in naive.iter().enumerate().take(n).skip(1) {
+            assert!(v > 0.0 && v < 1e-3, "D[0][{j}] = {v}");
         }
     }
 
