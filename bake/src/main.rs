@@ -1,1 +1,243 @@
-fn main(){}
+//! `cloudloop-bake`: frames on disk → a `.cloudloop` package. Thin: parsing, progress, errors.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Mutex;
+
+use clap::{Parser, ValueEnum};
+use cloudloop_bake::ingest::{self, RawSpec, RawType};
+use cloudloop_bake::pipeline::{self, BakeOptions, BakeSummary, Observer, Stage};
+use cloudloop_bake::transition::TransitionOptions;
+use cloudloop_format::Codec;
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum CodecArg {
+    Zstd,
+    Raw,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum RawTypeArg {
+    F32,
+    F16,
+    U8,
+}
+
+fn parse_bits(s: &str) -> Result<u8, String> {
+    match s {
+        "8" => Ok(8),
+        "16" => Ok(16),
+        _ => Err(format!("{s:?}: use 8 or 16")),
+    }
+}
+
+fn parse_vec3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!("expected three comma-separated numbers, got {s:?}"));
+    }
+    let mut out = Vec::with_capacity(3);
+    for p in parts {
+        out.push(
+            p.parse::<T>()
+                .map_err(|_| format!("{p:?} is not a number"))?,
+        );
+    }
+    out.try_into().map_err(|_| "three numbers".to_string())
+}
+
+/// Bake a simulated cloud sequence into an endless, randomly playable, pre-lit cloud-loop package
+/// (Eguchi, Dobashi & Yamamoto: D_ij, leap probabilities, sun attenuation per voxel).
+#[derive(Debug, Parser)]
+#[command(name = "cloudloop-bake", version)]
+struct Args {
+    /// Frames: files, folders (every .vdb/.npy/.raw in them) or glob patterns; natural order.
+    #[arg(required = true)]
+    inputs: Vec<String>,
+    /// Output package.
+    #[arg(short, long, value_name = "OUT.cloudloop")]
+    output: PathBuf,
+    /// OpenVDB grid to read.
+    #[arg(long, default_value = "density")]
+    grid: String,
+    /// Direction toward the sun in grid index space (x,y,z; z up for Blender), any length.
+    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true, default_value = "0.45,-0.3,0.84")]
+    sun: [f32; 3],
+    /// Extinction K per unit density per voxel length (eq. 3).
+    #[arg(long, default_value_t = pipeline::DEFAULT_EXTINCTION)]
+    extinction: f32,
+    /// Leap interval m: a leap may happen every m frames, crossfaded over m frames (eq. 2).
+    #[arg(long, default_value_t = pipeline::DEFAULT_INTERVAL)]
+    interval: usize,
+    /// sigma as a multiple of the mean nonzero window cost D' (P ∝ exp(-D'/sigma)).
+    #[arg(long)]
+    sigma: Option<f64>,
+    /// Drop transitions less likely than this, then renormalise.
+    #[arg(long)]
+    prune: Option<f64>,
+    /// Future-cost discount alpha (Schödl's Q-learning).
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// Chunk codec.
+    #[arg(long, value_enum, default_value = "zstd")]
+    codec: CodecArg,
+    /// zstd level.
+    #[arg(long, default_value_t = 3, allow_hyphen_values = true)]
+    level: i32,
+    /// Quantization bits per channel.
+    #[arg(long, default_value_t = 8, value_parser = parse_bits)]
+    bits: u8,
+    /// z-slices per chunk (default: about 128 KiB per chunk, at least 8 chunks per frame).
+    #[arg(long)]
+    chunk_slices: Option<usize>,
+    /// Raw grids: dimensions x,y,z (x fastest).
+    #[arg(long, value_parser = parse_vec3::<usize>)]
+    raw_dims: Option<[usize; 3]>,
+    /// Raw grids: voxel type.
+    #[arg(long, value_enum, default_value = "f32")]
+    raw_type: RawTypeArg,
+    /// Clamp negative densities to 0 (with a warning) instead of refusing them.
+    #[arg(long)]
+    clamp: bool,
+    /// Print nothing but errors.
+    #[arg(short, long)]
+    quiet: bool,
+    /// Print the final summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+struct Bars {
+    enabled: bool,
+    bar: Mutex<Option<ProgressBar>>,
+    quiet: bool,
+}
+
+impl Observer for Bars {
+    fn stage_start(&self, stage: Stage, total: u64) {
+        if !self.enabled {
+            return;
+        }
+        let pb = ProgressBar::new(total);
+        pb.set_style(
+            ProgressStyle::with_template("{prefix:>20} [{bar:30}] {pos}/{len} {elapsed}")
+                .expect("template")
+                .progress_chars("=> "),
+        );
+        pb.set_prefix(stage.name());
+        *self.bar.lock().expect("bar") = Some(pb);
+    }
+    fn advance(&self, n: u64) {
+        if let Some(pb) = &*self.bar.lock().expect("bar") {
+            pb.inc(n);
+        }
+    }
+    fn stage_end(&self, _stage: Stage, _secs: f64) {
+        if let Some(pb) = self.bar.lock().expect("bar").take() {
+            pb.finish();
+        }
+    }
+    fn warn(&self, msg: &str) {
+        if !self.quiet {
+            match &*self.bar.lock().expect("bar") {
+                Some(pb) => pb.println(format!("warning: {msg}")),
+                None => eprintln!("warning: {msg}"),
+            }
+        }
+    }
+}
+
+fn print_summary(s: &BakeSummary) {
+    println!("baked {}", s.output.display());
+    println!(
+        "  frames {}  grid {} x {} x {}  origin {:?}  voxel {:?}",
+        s.frames, s.dims[0], s.dims[1], s.dims[2], s.index_origin, s.voxel_size
+    );
+    if let Some((lo, hi)) = s.union_box {
+        println!("  union of active boxes {lo:?} -> {hi:?} (index space, inclusive)");
+    }
+    for st in &s.stages {
+        println!("  {:<20} {:>8.3} s", st.stage, st.seconds);
+    }
+    println!("  {:<20} {:>8.3} s", "total", s.total_seconds);
+    println!(
+        "  package {} bytes, {:.1}x smaller than the f32 input ({} bytes)",
+        s.package_bytes, s.compression_ratio, s.f32_input_bytes
+    );
+    println!(
+        "  transitions kept {}  (sigma {:.4}), component {} decision frames, {} of {} frames reachable forever",
+        s.transitions_kept, s.sigma, s.component_nodes, s.reachable_frames, s.frames
+    );
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let inputs = ingest::expand_inputs(&args.inputs)?;
+    let mut t = TransitionOptions {
+        interval: args.interval,
+        ..TransitionOptions::default()
+    };
+    if let Some(s) = args.sigma {
+        t.sigma_factor = s;
+    }
+    if let Some(p) = args.prune {
+        t.prune_threshold = p;
+    }
+    if let Some(a) = args.alpha {
+        t.alpha = a;
+    }
+    let opts = BakeOptions {
+        grid: args.grid,
+        raw: args.raw_dims.map(|dims| RawSpec {
+            dims,
+            ty: match args.raw_type {
+                RawTypeArg::F32 => RawType::F32,
+                RawTypeArg::F16 => RawType::F16,
+                RawTypeArg::U8 => RawType::U8,
+            },
+        }),
+        clamp: args.clamp,
+        sun: args.sun,
+        extinction: args.extinction,
+        transition: t,
+        codec: match args.codec {
+            CodecArg::Zstd => Codec::Zstd,
+            CodecArg::Raw => Codec::Raw,
+        },
+        level: args.level,
+        bits: args.bits,
+        chunk_slices: args.chunk_slices,
+    };
+    let obs = Bars {
+        enabled: !args.quiet && !args.json && std::io::stderr().is_terminal(),
+        bar: Mutex::new(None),
+        quiet: args.quiet,
+    };
+    let summary = pipeline::bake(&inputs, &args.output, &opts, &obs)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else if !args.quiet {
+        print_summary(&summary);
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let mut msg = e.to_string();
+            for cause in e.chain().skip(1) {
+                let c = cause.to_string();
+                if !msg.contains(&c) {
+                    msg.push_str(": ");
+                    msg.push_str(&c);
+                }
+            }
+            eprintln!("cloudloop-bake: error: {msg}");
+            ExitCode::FAILURE
+        }
+    }
+}

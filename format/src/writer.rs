@@ -229,7 +229,11 @@ impl PackageWriter {
             }
         }
         for chunks in planes {
-            self.align()?;
+            // Raw planes start on a 4 KiB boundary (zero-copy upload); compressed planes are
+            // packed, since they are decoded into a buffer anyway.
+            if chunks.iter().all(|c| c.codec == Codec::Raw) {
+                self.align()?;
+            }
             for ch in chunks.iter() {
                 let rec = ChunkRecord {
                     offset: self.pos,

@@ -1,0 +1,41 @@
+# cloudloop — the two commands: `make demo`, `make test`.
+CARGO ?= cargo
+BIN := target/debug
+OUT ?= out/demo
+DEMO_FRAMES ?= 120
+DEMO_SIZE ?= 256x256
+SAMPLE ?= samples/mantaflow-steady
+
+.PHONY: all build test demo bench bench-quick fmt clippy fuzz-build clean
+
+all: build
+
+# One profile (dev, optimised: see Cargo.toml) for tests, the demo and CI.
+build:
+	$(CARGO) build --workspace --bins
+
+test:
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --workspace --all-targets -- -D warnings
+	$(CARGO) build --workspace --bins
+	$(CARGO) test --workspace
+
+demo: build
+	@mkdir -p $(OUT)
+	$(BIN)/cloudloop-bake $(SAMPLE) -o $(OUT)/steady.cloudloop
+	$(BIN)/cloudloop-play inspect $(OUT)/steady.cloudloop
+	$(BIN)/cloudloop-play stream $(OUT)/steady.cloudloop --frames $(DEMO_FRAMES) --seed 7 --trace $(OUT)/trace.jsonl
+	@echo "demo output in $(OUT)/"
+
+bench:
+	$(CARGO) run --release -p cloudloop-bench -- --full
+
+bench-quick:
+	$(CARGO) run --release -p cloudloop-bench -- --quick
+
+fmt:
+	$(CARGO) fmt --all
+
+clean:
+	$(CARGO) clean
+	rm -rf out
