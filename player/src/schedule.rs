@@ -1,0 +1,517 @@
+//! Playback semantics: the endless, seeded walk over the transition table and the crossfades
+//! around every leap (eq. 2). Pure: no I/O, no frame data, no allocation after construction.
+//!
+//! # The walk
+//!
+//! A package has n frames, leap interval m and a [`TransitionTable`]. Row `i` lists the choices at
+//! a *decision point* whose natural continuation is source frame `i`; `targets[k] == i` means "no
+//! leap". Choosing `j` at node `i`, decided for output frame `l` (which would show `i`):
+//!
+//! * `j != i` (a leap): output frame `l - k`, `k = 1..m-1`, shows `w·V_{i-k} + (1-w)·V_{j-k}`
+//!   with `w = k/m` (eq. 2, see [`crate::blend::crossfade`]); frame `l - m` shows `V_{i-m}` alone;
+//!   frame `l` shows `V_j`, then `V_{j+1}`, ...
+//! * `j == i`: nothing is blended; output continues `V_i, V_{i+1}, ...`.
+//!
+//! Either way the next decision node is `j + m`, at output frame `l + m`. The choice for output
+//! frame `l` is drawn when output frame `l - m` is produced (the frame that shows the previous
+//! landing), so the blends before `l` already know their second source.
+//!
+//! # Start
+//!
+//! Output frame 0 shows source `start`. The first decision node is the smallest in-component node
+//! `d >= start + m` (so the first `m` frames are plain). If there is none, it is the smallest
+//! in-component node `d >= start`; then the first decision lies less than `m` frames after the
+//! start, its blends are cut at output frame 0, and when `d == start` output frame 0 already shows
+//! the first choice. If there is no in-component node `>= start` either, `start` lies past the
+//! region endless playback can reach: the schedule *snaps* to the smallest in-component node and
+//! plays from there ([`Schedule::start`], [`Schedule::start_adjusted`]).
+//!
+//! # Randomness (a stable contract)
+//!
+//! One [`ChaCha8Rng`] seeded with `seed.to_le_bytes()` followed by 24 zero bytes. Exactly one
+//! draw per decision, single-choice rows included, in decision order:
+//! `u = (next_u64() >> 11) · 2^-53`, and the choice is the first target whose cumulative
+//! probability (the row's `f32` probabilities summed in `f64`, in target order) exceeds `u`, or
+//! the last target when rounding leaves `u` at or above the sum. No `rand` distribution is used,
+//! so the stream is the same on every platform and version of this crate's dependencies that
+//! keep ChaCha8 as specified.
+
+use cloudloop_format::{Package, TransitionTable};
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// What one output frame shows: `w·V_a + (1-w)·V_b`, or `V_a` alone when `b` is `None` (then
+/// `w == 1`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FrameSpec {
+    /// Output frame number l, from 0.
+    pub frame: u64,
+    /// First source frame (the natural continuation in a crossfade).
+    pub a: u32,
+    /// Second source frame of a crossfade (the leap target's predecessor), if any.
+    pub b: Option<u32>,
+    /// Weight of `a`, in (0, 1]; exactly 1 when nothing is blended.
+    pub w: f32,
+}
+
+impl FrameSpec {
+    /// Whether the frame blends two sources.
+    pub fn is_crossfade(&self) -> bool {
+        self.b.is_some()
+    }
+}
+
+/// A decision already drawn but not yet reached by the output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Decision {
+    /// The output frame `l` the decision is for.
+    pub frame: u64,
+    /// The decision node `i` (the source frame output frame `l` would show).
+    pub node: u32,
+    /// The chosen target `j` (`j == node`: no leap).
+    pub choice: u32,
+}
+
+/// Why a table cannot be played.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScheduleError {
+    #[error("leap interval m is 0")]
+    ZeroInterval,
+    #[error(
+        "the transition table has {rows} rows and {flags} component flags for {frames} frames"
+    )]
+    TableSize {
+        rows: usize,
+        flags: usize,
+        frames: u32,
+    },
+    #[error("start frame {start} is outside 0..{frames}")]
+    StartOutOfRange { start: u32, frames: u32 },
+    #[error("no decision node is in the kept component: endless playback is impossible")]
+    NoComponent,
+    #[error("transition row {row} is in the component but has no targets")]
+    EmptyRow { row: u32 },
+    #[error("transition row {row} has {targets} targets but {probs} probabilities")]
+    RowLength {
+        row: u32,
+        targets: usize,
+        probs: usize,
+    },
+    #[error(
+        "transition row {row}, target {target}: {reason} (frames {frames}, interval {interval})"
+    )]
+    BadTarget {
+        row: u32,
+        target: u32,
+        reason: &'static str,
+        frames: u32,
+        interval: u32,
+    },
+}
+
+/// The endless output schedule: an infinite [`Iterator`] of [`FrameSpec`]s.
+///
+/// Construction copies what it needs from the table (in-component rows as flat target and
+/// cumulative-probability arrays) and validates every in-component target against the
+/// semantics, so the walk can never index outside `0..n` or leave the component. After that,
+/// [`Schedule::next_spec`] does no allocation and cannot fail.
+#[derive(Debug, Clone)]
+pub struct Schedule {
+    n: u32,
+    m: u32,
+    seed: u64,
+    requested_start: u32,
+    start: u32,
+    adjusted: bool,
+    /// Row `i` of the flat arrays is `offsets[i]..offsets[i + 1]` (empty outside the component).
+    offsets: Vec<u32>,
+    targets: Vec<u32>,
+    cumulative: Vec<f64>,
+    rng: ChaCha8Rng,
+    /// Next output frame to produce.
+    frame: u64,
+    /// Output frame `seg_frame` shows `seg_src` (start of the current plain run).
+    seg_frame: u64,
+    seg_src: u32,
+    pending: Decision,
+    first: Decision,
+}
+
+impl Schedule {
+    /// Build the schedule for `table` (n = `frames` rows), interval `m`, `seed`, `start`.
+    pub fn new(
+        table: &TransitionTable,
+        frames: u32,
+        interval: u32,
+        seed: u64,
+        start: u32,
+    ) -> Result<Schedule, ScheduleError> {
+        let (n, m) = (frames, interval);
+        if m == 0 {
+            return Err(ScheduleError::ZeroInterval);
+        }
+        if table.rows.len() != n as usize || table.in_component.len() != n as usize {
+            return Err(ScheduleError::TableSize {
+                rows: table.rows.len(),
+                flags: table.in_component.len(),
+                frames: n,
+            });
+        }
+        if start >= n {
+            return Err(ScheduleError::StartOutOfRange { start, frames: n });
+        }
+        let comp = &table.in_component;
+        let smallest_from = |from: u64| (from..n as u64).find(|&d| comp[d as usize]);
+        let first_node = smallest_from(0).ok_or(ScheduleError::NoComponent)? as u32;
+
+        let mut offsets = Vec::with_capacity(n as usize + 1);
+        let mut targets = Vec::new();
+        let mut cumulative = Vec::new();
+        offsets.push(0u32);
+        for (i, row) in table.rows.iter().enumerate() {
+            let i = i as u32;
+            if comp[i as usize] {
+                if row.targets.is_empty() {
+                    return Err(ScheduleError::EmptyRow { row: i });
+                }
+                if row.targets.len() != row.probs.len() {
+                    return Err(ScheduleError::RowLength {
+                        row: i,
+                        targets: row.targets.len(),
+                        probs: row.probs.len(),
+                    });
+                }
+                let mut sum = 0f64;
+                for (&j, &p) in row.targets.iter().zip(&row.probs) {
+                    check_target(comp, n, m, i, j)?;
+                    sum += p as f64;
+                    targets.push(j);
+                    cumulative.push(sum);
+                }
+            }
+            offsets.push(targets.len() as u32);
+        }
+
+        let (eff_start, adjusted) = match smallest_from(start as u64) {
+            Some(_) => (start, false),
+            None => (first_node, true),
+        };
+        // Smallest in-component d >= start + m, else >= start (exists by construction).
+        let d = smallest_from(eff_start as u64 + m as u64)
+            .or_else(|| smallest_from(eff_start as u64))
+            .unwrap_or(first_node as u64) as u32;
+
+        let mut seed_bytes = [0u8; 32];
+        seed_bytes[..8].copy_from_slice(&seed.to_le_bytes());
+        let mut s = Schedule {
+            n,
+            m,
+            seed,
+            requested_start: start,
+            start: eff_start,
+            adjusted,
+            offsets,
+            targets,
+            cumulative,
+            rng: ChaCha8Rng::from_seed(seed_bytes),
+            frame: 0,
+            seg_frame: 0,
+            seg_src: eff_start,
+            pending: Decision {
+                frame: 0,
+                node: 0,
+                choice: 0,
+            },
+            first: Decision {
+                frame: 0,
+                node: 0,
+                choice: 0,
+            },
+        };
+        let choice = s.draw(d);
+        s.pending = Decision {
+            frame: (d - eff_start) as u64,
+            node: d,
+            choice,
+        };
+        s.first = s.pending;
+        Ok(s)
+    }
+
+    /// The schedule of `pkg`'s own transition table.
+    pub fn for_package(pkg: &Package, seed: u64, start: u32) -> Result<Schedule, ScheduleError> {
+        let meta = pkg.meta();
+        Schedule::new(pkg.transitions(), meta.frames, meta.interval, seed, start)
+    }
+
+    /// One uniform draw and the row's choice (see the module docs: a stable contract).
+    fn draw(&mut self, node: u32) -> u32 {
+        let lo = self.offsets[node as usize] as usize;
+        let hi = self.offsets[node as usize + 1] as usize;
+        let u = (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+        let row = &self.cumulative[lo..hi];
+        let k = row.iter().position(|&c| c > u).unwrap_or(row.len() - 1);
+        self.targets[lo + k]
+    }
+
+    /// The next output frame (the walk is endless: this never fails).
+    pub fn next_spec(&mut self) -> FrameSpec {
+        let f = self.frame;
+        self.frame += 1;
+        let d = self.pending;
+        if f == d.frame {
+            // Landing: show V_j, then draw the decision m frames ahead (node j + m).
+            self.seg_frame = f;
+            self.seg_src = d.choice;
+            let node = d.choice + self.m;
+            let choice = self.draw(node);
+            self.pending = Decision {
+                frame: f + self.m as u64,
+                node,
+                choice,
+            };
+            return FrameSpec {
+                frame: f,
+                a: d.choice,
+                b: None,
+                w: 1.0,
+            };
+        }
+        let k = d.frame - f; // 1 ..= m (or more before the first decision)
+        if d.choice != d.node && k < self.m as u64 {
+            let k = k as u32;
+            FrameSpec {
+                frame: f,
+                a: d.node - k,
+                b: Some(d.choice - k),
+                w: k as f32 / self.m as f32,
+            }
+        } else {
+            FrameSpec {
+                frame: f,
+                a: self.seg_src + (f - self.seg_frame) as u32,
+                b: None,
+                w: 1.0,
+            }
+        }
+    }
+
+    /// The effective start: the requested one, or the node it was snapped to.
+    pub fn start(&self) -> u32 {
+        self.start
+    }
+    /// The start frame that was asked for.
+    pub fn requested_start(&self) -> u32 {
+        self.requested_start
+    }
+    /// Whether the requested start lay past the reachable region and was snapped.
+    pub fn start_adjusted(&self) -> bool {
+        self.adjusted
+    }
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+    /// Leap interval m.
+    pub fn interval(&self) -> u32 {
+        self.m
+    }
+    /// Source frame count n.
+    pub fn frames(&self) -> u32 {
+        self.n
+    }
+    /// The next output frame number.
+    pub fn position(&self) -> u64 {
+        self.frame
+    }
+    /// The first decision of the walk (node, output frame, choice).
+    pub fn first_decision(&self) -> Decision {
+        self.first
+    }
+    /// The decision drawn for the next decision frame not yet produced.
+    pub fn pending_decision(&self) -> Decision {
+        self.pending
+    }
+}
+
+impl Iterator for Schedule {
+    type Item = FrameSpec;
+    fn next(&mut self) -> Option<FrameSpec> {
+        Some(self.next_spec())
+    }
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (usize::MAX, None)
+    }
+}
+
+/// A target `j` of in-component row `i` must keep the walk inside `0..n` and in the component.
+fn check_target(comp: &[bool], n: u32, m: u32, i: u32, j: u32) -> Result<(), ScheduleError> {
+    let bad = |reason| {
+        Err(ScheduleError::BadTarget {
+            row: i,
+            target: j,
+            reason,
+            frames: n,
+            interval: m,
+        })
+    };
+    let (n64, m64) = (n as u64, m as u64);
+    if j >= n {
+        return bad("target outside the frames");
+    }
+    if j == i {
+        if i as u64 + m64 > n64 - 1 {
+            return bad("no leap needs i + m <= n - 1");
+        }
+    } else {
+        if i < m {
+            return bad("a leap needs i >= m");
+        }
+        if j < m || j as u64 + m64 > n64 - 1 {
+            return bad("a leap target needs m <= j <= n - 1 - m");
+        }
+    }
+    if !comp[(j + m) as usize] {
+        return bad("the next decision node j + m is outside the component");
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cloudloop_format::TransitionRow;
+
+    fn row(targets: &[u32], probs: &[f32]) -> TransitionRow {
+        TransitionRow {
+            targets: targets.to_vec(),
+            probs: probs.to_vec(),
+        }
+    }
+
+    /// n = 12, m = 2, component 4..=11: rows with two choices.
+    fn table() -> TransitionTable {
+        let n = 12u32;
+        let rows = (0..n)
+            .map(|i| match i {
+                0..=3 => row(&[0], &[1.0]), // outside: never used (would be invalid as a leap)
+                4..=7 => row(&[2, i], &[0.5, 0.5]),
+                _ => row(&[3, 6], &[0.25, 0.75]),
+            })
+            .collect();
+        TransitionTable {
+            rows,
+            in_component: (0..n).map(|i| i >= 4).collect(),
+            reachable_frames: 10,
+        }
+    }
+
+    #[test]
+    fn draws_follow_the_documented_rule() {
+        let t = table();
+        let seed = 42u64;
+        let mut s = Schedule::new(&t, 12, 2, seed, 0).unwrap();
+        // Independent replay of the draw rule.
+        let mut bytes = [0u8; 32];
+        bytes[..8].copy_from_slice(&seed.to_le_bytes());
+        let mut rng = ChaCha8Rng::from_seed(bytes);
+        let pick = |rng: &mut ChaCha8Rng, node: u32| {
+            let r = &t.rows[node as usize];
+            let u = (rng.next_u64() >> 11) as f64 / 9007199254740992.0;
+            let mut c = 0f64;
+            for (&j, &p) in r.targets.iter().zip(&r.probs) {
+                c += p as f64;
+                if c > u {
+                    return j;
+                }
+            }
+            *r.targets.last().unwrap()
+        };
+        let mut node = 4; // smallest in-component >= 0 + 2
+        for _ in 0..500 {
+            let d = s.pending_decision();
+            assert_eq!(d.node, node);
+            assert_eq!(d.choice, pick(&mut rng, node));
+            while s.position() <= d.frame {
+                s.next_spec();
+            }
+            node = d.choice + 2;
+        }
+    }
+
+    #[test]
+    fn rejects_unplayable_tables() {
+        let t = table();
+        assert_eq!(
+            Schedule::new(&t, 12, 0, 0, 0).unwrap_err(),
+            ScheduleError::ZeroInterval
+        );
+        assert!(matches!(
+            Schedule::new(&t, 12, 2, 0, 12),
+            Err(ScheduleError::StartOutOfRange { start: 12, .. })
+        ));
+        assert!(matches!(
+            Schedule::new(&t, 13, 2, 0, 0),
+            Err(ScheduleError::TableSize { .. })
+        ));
+        let mut none = t.clone();
+        none.in_component = vec![false; 12];
+        assert_eq!(
+            Schedule::new(&none, 12, 2, 0, 0).unwrap_err(),
+            ScheduleError::NoComponent
+        );
+        // A leap whose next node leaves the component.
+        let mut out = t.clone();
+        out.rows[9] = row(&[1, 6], &[0.5, 0.5]);
+        assert!(matches!(
+            Schedule::new(&out, 12, 2, 0, 0),
+            Err(ScheduleError::BadTarget {
+                row: 9,
+                target: 1,
+                ..
+            })
+        ));
+        // "No leap" too close to the end.
+        let mut end = t.clone();
+        end.rows[10] = row(&[10], &[1.0]);
+        assert!(matches!(
+            Schedule::new(&end, 12, 2, 0, 0),
+            Err(ScheduleError::BadTarget { row: 10, .. })
+        ));
+        let mut empty = t;
+        empty.rows[5] = row(&[], &[]);
+        assert_eq!(
+            Schedule::new(&empty, 12, 2, 0, 0).unwrap_err(),
+            ScheduleError::EmptyRow { row: 5 }
+        );
+    }
+
+    #[test]
+    fn start_rules() {
+        let t = table();
+        // Plain start: first decision at the smallest node >= start + m.
+        let s = Schedule::new(&t, 12, 2, 7, 3).unwrap();
+        assert_eq!((s.start(), s.start_adjusted()), (3, false));
+        assert_eq!((s.first_decision().node, s.first_decision().frame), (5, 2));
+        // Near the end: no node >= start + m, so the smallest >= start (= start itself here).
+        let mut s = Schedule::new(&t, 12, 2, 7, 11).unwrap();
+        assert_eq!(s.first_decision().node, 11);
+        assert_eq!(s.first_decision().frame, 0);
+        let f0 = s.next_spec();
+        assert_eq!(f0.a, s.first_decision().choice);
+        // Outside the reachable region: snapped to the smallest in-component node.
+        let mut c = t.clone();
+        c.in_component[11] = false;
+        c.in_component[10] = false;
+        for r in &mut c.rows[4..10] {
+            *r = row(&[2, 3], &[0.5, 0.5]);
+        }
+        let mut s = Schedule::new(&c, 12, 2, 7, 10).unwrap();
+        assert_eq!(
+            (s.start(), s.requested_start(), s.start_adjusted()),
+            (4, 10, true)
+        );
+        assert_eq!(s.next_spec().a, 4);
+    }
+}
