@@ -1,0 +1,440 @@
+//! Frames produced by the player against references computed from the stored planes with the
+//! scalar equations; zero copy; damage and change detection; threads; prefetching.
+
+mod common;
+
+use std::sync::Arc;
+
+use cloudloop_format::{Codec, Package, ReadMode};
+use cloudloop_player::blend::{attenuation_linear, crossfade};
+use cloudloop_player::{BlendMode, FrameSpec, Player, PlayerOptions, Prefetcher, Schedule};
+use common::{q, Built, Opts};
+
+/// The expected quantized value of voxel v by the scalar equations (f64 rounding).
+fn expected(b: &Built, spec: &FrameSpec, c: usize, v: usize, mode: BlendMode) -> f64 {
+    let info = b.meta.channels[c];
+    let qa = q(&b.planes[spec.a as usize][c], info.bits, v) as f32;
+    let Some(fb) = spec.b else { return qa as f64 };
+    let qb = q(&b.planes[fb as usize][c], info.bits, v) as f32;
+    let w = spec.w;
+    if c == 0 {
+        crossfade(w, qa, qb) as f64
+    } else {
+        let s = info.scale;
+        match mode {
+            BlendMode::Linear => attenuation_linear(w, qa * s, qb * s) as f64 / s as f64,
+            BlendMode::Exact => {
+                let (la, lb) = (qa as f64 * s as f64, qb as f64 * s as f64);
+                la.powf(w as f64) * lb.powf(1.0 - w as f64) / s as f64
+            }
+        }
+    }
+}
+
+fn check_stream(b: &Built, p: &mut Player, frames: usize, mode: BlendMode) -> usize {
+    let voxels: usize = b.meta.dims.iter().map(|&d| d as usize).product();
+    let mut fades = 0;
+    let mut reference = Schedule::new(
+        &b.table,
+        b.meta.frames,
+        b.meta.interval,
+        p.options().seed,
+        p.options().start,
+    )
+    .unwrap();
+    let mut dens = vec![0f32; voxels];
+    for _ in 0..frames {
+        let f = p.next_frame().unwrap();
+        assert_eq!(f.spec, reference.next_spec());
+        fades += f.spec.is_crossfade() as usize;
+        for (c, plane) in [f.density, f.attenuation].into_iter().enumerate() {
+            let bits = b.meta.channels[c].bits;
+            assert_eq!(plane.len(), voxels * if bits > 8 { 2 } else { 1 });
+            for v in 0..voxels {
+                let got = q(plane, bits, v) as f64;
+                let want = expected(b, &f.spec, c, v, mode);
+                // Round-to-nearest of the equation; f32 arithmetic may flip a tie.
+                let tol = if f.spec.is_crossfade() {
+                    0.5 + 0.02
+                } else {
+                    0.0
+                };
+                assert!(
+                    (got - want).abs() <= tol,
+                    "frame {:?} channel {c} voxel {v}: {got} vs {want}",
+                    f.spec
+                );
+            }
+        }
+        f.density_f32(&mut dens).unwrap();
+        let s = b.meta.channels[0].scale;
+        assert_eq!(dens[7], q(f.density, b.meta.channels[0].bits, 7) as f32 * s);
+    }
+    fades
+}
+
+fn options(seed: u64, blend: BlendMode, threads: usize) -> PlayerOptions {
+    PlayerOptions {
+        seed,
+        blend,
+        threads,
+        ..PlayerOptions::default()
+    }
+}
+
+#[test]
+fn frames_match_the_equations() {
+    let dir = tempfile::tempdir().unwrap();
+    for (bits, codec) in [
+        ([8, 8], Codec::Zstd),
+        ([16, 16], Codec::Zstd),
+        ([8, 16], Codec::Raw),
+        ([16, 8], Codec::Raw),
+    ] {
+        let path = dir
+            .path()
+            .join(format!("p{}{}{:?}.cloudloop", bits[0], bits[1], codec));
+        let b = common::write(
+            &path,
+            &Opts {
+                bits,
+                codec,
+                ..Opts::default()
+            },
+        );
+        for mode in [BlendMode::Linear, BlendMode::Exact] {
+            for threads in [1, 3] {
+                let mut p = Player::open_with(&path, options(17, mode, threads)).unwrap();
+                let fades = check_stream(&b, &mut p, 150, mode);
+                assert!(fades > 10, "{fades} crossfades");
+                assert_eq!(p.stats().frames, 150);
+                assert_eq!(p.stats().crossfades, fades as u64);
+            }
+        }
+    }
+}
+
+#[test]
+fn zstd_and_raw_packages_play_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let z = dir.path().join("z.cloudloop");
+    let r = dir.path().join("r.cloudloop");
+    common::write(
+        &z,
+        &Opts {
+            codec: Codec::Zstd,
+            ..Opts::default()
+        },
+    );
+    common::write(
+        &r,
+        &Opts {
+            codec: Codec::Raw,
+            ..Opts::default()
+        },
+    );
+    let pz = Package::open(&z).unwrap();
+    let zstd_chunks = pz
+        .records()
+        .iter()
+        .filter(|c| c.codec == Codec::Zstd)
+        .count();
+    assert!(
+        zstd_chunks > pz.records().len() / 2,
+        "{zstd_chunks} zstd chunks"
+    );
+    for mode in [BlendMode::Linear, BlendMode::Exact] {
+        let mut a = Player::from_package(pz_clone(&z), options(3, mode, 2)).unwrap();
+        let mut b = Player::open_with(
+            &r,
+            PlayerOptions {
+                read_mode: ReadMode::Read,
+                ..options(3, mode, 1)
+            },
+        )
+        .unwrap();
+        for _ in 0..300 {
+            let fa = a.next_frame().unwrap();
+            let fb = b.next_frame().unwrap();
+            assert_eq!(fa.spec, fb.spec);
+            assert_eq!(fa.density, fb.density);
+            assert_eq!(fa.attenuation, fb.attenuation);
+        }
+    }
+}
+
+fn pz_clone(path: &std::path::Path) -> Package {
+    Package::open(path).unwrap()
+}
+
+#[test]
+fn raw_plain_frames_are_zero_copy() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.cloudloop");
+    common::write(
+        &path,
+        &Opts {
+            codec: Codec::Raw,
+            ..Opts::default()
+        },
+    );
+    let pkg = Arc::new(Package::open(&path).unwrap());
+    let mut p = Player::from_shared(pkg.clone(), options(1, BlendMode::Linear, 2)).unwrap();
+    let (mut plain, mut fades) = (0, 0);
+    for _ in 0..200 {
+        let f = p.next_frame().unwrap();
+        let map = pkg.plane_bytes(f.spec.a as usize, 0).unwrap();
+        if f.spec.is_crossfade() {
+            fades += 1;
+            assert_ne!(f.density.as_ptr(), map.as_ptr());
+        } else {
+            plain += 1;
+            assert_eq!(f.density.as_ptr(), map.as_ptr(), "plain frame copied");
+            assert_eq!(
+                f.attenuation.as_ptr(),
+                pkg.plane_bytes(f.spec.a as usize, 1).unwrap().as_ptr()
+            );
+        }
+    }
+    assert!(plain > 50 && fades > 20);
+}
+
+/// Offset of the first byte of chunk k of (frame, channel).
+fn chunk_offset(path: &std::path::Path, f: usize, c: usize, k: usize) -> u64 {
+    Package::open(path).unwrap().chunk(f, c, k).record.offset
+}
+
+fn flip(path: &std::path::Path, at: u64) {
+    let mut bytes = std::fs::read(path).unwrap();
+    bytes[at as usize] ^= 0x5a;
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn damaged_chunks_are_reported_with_their_place() {
+    let dir = tempfile::tempdir().unwrap();
+    for codec in [Codec::Raw, Codec::Zstd] {
+        let path = dir.path().join(format!("{codec:?}.cloudloop"));
+        common::write(
+            &path,
+            &Opts {
+                codec,
+                ..Opts::default()
+            },
+        );
+        // Damage frame 12's attenuation chunk 1.
+        flip(&path, chunk_offset(&path, 12, 1, 1) + 3);
+        let mut p = Player::open_with(&path, options(9, BlendMode::Linear, 2)).unwrap();
+        let mut hit = None;
+        for _ in 0..2000 {
+            let spec = p.schedule().clone().next_spec();
+            match p.next_frame() {
+                Ok(f) => assert!(
+                    f.spec.a != 12 && f.spec.b != Some(12),
+                    "{:?} served",
+                    f.spec
+                ),
+                Err(e) => {
+                    assert!(spec.a == 12 || spec.b == Some(12), "{spec:?}: {e}");
+                    hit = Some(e.to_string());
+                    break;
+                }
+            }
+        }
+        let msg = hit.expect("frame 12 never played");
+        assert!(msg.contains("frame 12 attenuation chunk 1"), "{msg}");
+        assert!(msg.contains(&path.display().to_string()), "{msg}");
+        if codec == Codec::Raw {
+            // Without the raw CRC check the damaged bytes are served as they are.
+            let opts = PlayerOptions {
+                check_raw_crc: false,
+                ..options(9, BlendMode::Linear, 1)
+            };
+            let mut p = Player::open_with(&path, opts).unwrap();
+            for _ in 0..2000 {
+                p.next_frame().unwrap();
+            }
+        }
+    }
+}
+
+#[test]
+fn a_truncated_file_is_an_error_not_a_crash() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.cloudloop");
+    common::write(
+        &path,
+        &Opts {
+            codec: Codec::Raw,
+            ..Opts::default()
+        },
+    );
+    let mut p = Player::open(&path).unwrap();
+    p.next_frame().unwrap();
+    let len = std::fs::metadata(&path).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&path)
+        .unwrap()
+        .set_len(len / 2)
+        .unwrap();
+    let e = p.next_frame().unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("changed on disk") && msg.contains(&path.display().to_string()),
+        "{msg}"
+    );
+}
+
+#[test]
+fn unplayable_tables_and_bad_buffers_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.cloudloop");
+    common::write(&path, &Opts::default());
+    // A table valid for m = 1 (component from node 2) in an m = 3 package: row 2 leaps
+    // although a leap needs i >= m.
+    let path3 = dir.path().join("bad3.cloudloop");
+    let t = common::table(30, 1, 2, 29, 5);
+    assert!(t.rows[2].targets.iter().any(|&j| j != 2));
+    common::write_with(&path3, &Opts::default(), t);
+    let e = Player::open(&path3).unwrap_err().to_string();
+    assert!(
+        e.contains("bad3.cloudloop") && e.contains("cannot play") && e.contains("row"),
+        "{e}"
+    );
+    // A wrong-length output buffer.
+    let mut p = Player::open(&path).unwrap();
+    let f = p.next_frame().unwrap();
+    let e = f.density_f32(&mut [0.0; 3]).unwrap_err().to_string();
+    assert!(e.contains("bad.cloudloop") && e.contains("buffer"), "{e}");
+    // Missing file.
+    let e = Player::open(dir.path().join("nope.cloudloop"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nope.cloudloop"), "{e}");
+}
+
+fn fingerprint(p: &mut Player, frames: usize) -> Vec<(FrameSpec, u64)> {
+    (0..frames)
+        .map(|_| {
+            let f = p.next_frame().unwrap();
+            let mut h = 0xcbf2_9ce4_8422_2325u64;
+            for &x in f.density.iter().chain(f.attenuation) {
+                h = (h ^ x as u64).wrapping_mul(0x100_0000_01b3);
+            }
+            (f.spec, h)
+        })
+        .collect()
+}
+
+#[test]
+fn four_threads_share_one_package() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.cloudloop");
+    common::write(
+        &path,
+        &Opts {
+            dims: [16, 12, 10],
+            ..Opts::default()
+        },
+    );
+    let pkg = Arc::new(Package::open(&path).unwrap());
+    let reference = fingerprint(
+        &mut Player::from_shared(pkg.clone(), options(5, BlendMode::Exact, 1)).unwrap(),
+        400,
+    );
+    let handles: Vec<_> = (0..4)
+        .map(|t| {
+            let pkg = pkg.clone();
+            std::thread::spawn(move || {
+                let mut p =
+                    Player::from_shared(pkg, options(5, BlendMode::Exact, 1 + t % 2)).unwrap();
+                fingerprint(&mut p, 400)
+            })
+        })
+        .collect();
+    for h in handles {
+        assert_eq!(h.join().unwrap(), reference);
+    }
+    // Another seed gives another stream.
+    let other = fingerprint(
+        &mut Player::from_shared(pkg, options(6, BlendMode::Exact, 1)).unwrap(),
+        400,
+    );
+    assert_ne!(other, reference);
+}
+
+#[test]
+fn prefetcher_hands_out_the_same_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("p.cloudloop");
+    common::write(&path, &Opts::default());
+    let mut direct = Player::open_with(&path, options(8, BlendMode::Linear, 1)).unwrap();
+    let pre = Prefetcher::spawn(
+        Player::open_with(&path, options(8, BlendMode::Linear, 2)).unwrap(),
+        4,
+    )
+    .unwrap();
+    let mut dens = vec![0f32; 16 * 12 * 6];
+    for i in 0..300 {
+        let got = if i % 2 == 0 {
+            pre.recv().unwrap()
+        } else {
+            loop {
+                if let Some(r) = pre.try_recv() {
+                    break r.unwrap();
+                }
+                std::thread::yield_now();
+            }
+        };
+        let want = direct.next_frame().unwrap();
+        assert_eq!(got.spec, want.spec);
+        assert_eq!(got.density, want.density);
+        assert_eq!(got.attenuation, want.attenuation);
+        got.view().density_f32(&mut dens).unwrap();
+        pre.recycle(got);
+    }
+    drop(pre); // joins the producer
+}
+
+#[test]
+fn start_is_honoured_and_snapped() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("st.cloudloop");
+    common::write(
+        &path,
+        &Opts {
+            lo: 6,
+            hi: 20,
+            ..Opts::default()
+        },
+    );
+    let mut p = Player::open_with(
+        &path,
+        PlayerOptions {
+            start: 4,
+            ..PlayerOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(p.next_frame().unwrap().spec.a, 4);
+    let mut p = Player::open_with(
+        &path,
+        PlayerOptions {
+            start: 25,
+            ..PlayerOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(p.schedule().start_adjusted());
+    assert_eq!(p.next_frame().unwrap().spec.a, 6);
+    let e = Player::open_with(
+        &path,
+        PlayerOptions {
+            start: 30,
+            ..PlayerOptions::default()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("start frame 30"), "{e}");
+}
