@@ -1,0 +1,207 @@
+//! `export`: distances (.npy), transitions (.json), one frame channel (.npy), a heatmap (.png).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use cloudloop_format::{Decoder, Package, TransitionRow, TransitionTable};
+use serde::Serialize;
+
+use super::npy;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ChannelArg {
+    Density,
+    Attenuation,
+}
+
+#[derive(Debug, clap::Args)]
+#[command(group(
+    clap::ArgGroup::new("what")
+        .required(true)
+        .multiple(true)
+        .args(["distances", "transitions", "frame", "heatmap"])
+))]
+pub struct ExportArgs {
+    /// The package.
+    pub package: PathBuf,
+    /// The distance matrix D (eq. 1) as an n×n float64 .npy.
+    #[arg(long, value_name = "OUT.npy")]
+    pub distances: Option<PathBuf>,
+    /// The transition table as JSON.
+    #[arg(long, value_name = "OUT.json")]
+    pub transitions: Option<PathBuf>,
+    /// Source frame to export (with --channel and --out).
+    #[arg(long, requires = "out")]
+    pub frame: Option<u32>,
+    /// Channel of --frame.
+    #[arg(long, value_enum, default_value_t = ChannelArg::Density)]
+    pub channel: ChannelArg,
+    /// Output of --frame: float32 .npy, dequantized, shape (nz, ny, nx).
+    #[arg(long, value_name = "OUT.npy", requires = "frame")]
+    pub out: Option<PathBuf>,
+    /// The distance matrix as an image, kept transitions marked.
+    #[arg(long, value_name = "OUT.png")]
+    pub heatmap: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct TransitionsJson<'a> {
+    frames: u32,
+    interval: u32,
+    reachable_frames: u32,
+    in_component: &'a [bool],
+    rows: &'a [TransitionRow],
+}
+
+pub fn run(a: &ExportArgs) -> Result<ExitCode> {
+    let pkg = Package::open(&a.package)?;
+    let n = pkg.frames();
+    if let Some(out) = &a.distances {
+        npy::write(out, &[n as u64, n as u64], &pkg.distances())?;
+    }
+    if let Some(out) = &a.transitions {
+        let t = pkg.transitions();
+        let j = TransitionsJson {
+            frames: pkg.meta().frames,
+            interval: pkg.meta().interval,
+            reachable_frames: t.reachable_frames,
+            in_component: &t.in_component,
+            rows: &t.rows,
+        };
+        let ctx = || format!("cannot write {}", out.display());
+        let mut w = BufWriter::new(File::create(out).with_context(ctx)?);
+        serde_json::to_writer_pretty(&mut w, &j).with_context(ctx)?;
+        w.write_all(b"\n").with_context(ctx)?;
+        w.flush().with_context(ctx)?;
+    }
+    if let (Some(f), Some(out)) = (a.frame, &a.out) {
+        export_frame(&pkg, f, a.channel, out)?;
+    }
+    if let Some(out) = &a.heatmap {
+        let (size, rgb) = heatmap(&pkg.distances(), n, pkg.transitions())
+            .with_context(|| format!("{}: cannot draw a heatmap", a.package.display()))?;
+        write_png(out, size, &rgb)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn export_frame(pkg: &Package, f: u32, ch: ChannelArg, out: &Path) -> Result<()> {
+    let n = pkg.frames();
+    if f as usize >= n {
+        bail!(
+            "{}: frame {f} does not exist (the package has frames 0..{n})",
+            pkg.path().display()
+        );
+    }
+    let c = match ch {
+        ChannelArg::Density => 0,
+        ChannelArg::Attenuation => 1,
+    };
+    let mut dec = Decoder::new()
+        .with_context(|| format!("{}: cannot create a zstd decoder", pkg.path().display()))?;
+    let mut bytes = vec![0u8; pkg.plane_len(c)];
+    pkg.decode_plane(&mut dec, f as usize, c, &mut bytes)?;
+    let mut values = vec![0f32; pkg.voxels()];
+    cloudloop_player::blend::dequantize(&pkg.meta().channels[c], &bytes, &mut values);
+    npy::write(out, &npy::zyx(pkg.dims()), &values)
+}
+
+/// Largest heatmap side in pixels.
+const MAX_SIDE: usize = 16384;
+
+/// The distance matrix as an RGB image of `n·s` × `n·s` pixels, s = ceil(256 / n) (at least
+/// 256 px): gray = D_ij / max D (dark = similar), kept leaps i → j of component rows in red,
+/// "no leap" choices in green. Non-finite distances draw white.
+pub fn heatmap(d: &[f64], n: usize, t: &TransitionTable) -> Result<(usize, Vec<u8>)> {
+    if n == 0 || d.len() != n * n {
+        bail!("distance matrix of {} values for {n} frames", d.len());
+    }
+    let s = 256usize.div_ceil(n).max(1);
+    let side = n * s;
+    if side > MAX_SIDE {
+        bail!("{n} frames make a {side}-pixel image, over the limit of {MAX_SIDE}");
+    }
+    let max = d
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0f64, f64::max);
+    let mut cells = vec![[0u8; 3]; n * n];
+    for (cell, &v) in cells.iter_mut().zip(d) {
+        let g = if !v.is_finite() {
+            255
+        } else if max > 0.0 {
+            (v.max(0.0) / max * 255.0).round() as u8
+        } else {
+            0
+        };
+        *cell = [g; 3];
+    }
+    for (i, row) in t
+        .rows
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| t.in_component[*i])
+    {
+        for &j in &row.targets {
+            let j = j as usize;
+            if j < n {
+                cells[i * n + j] = if j == i { [40, 255, 80] } else { [255, 40, 40] };
+            }
+        }
+    }
+    let mut rgb = vec![0u8; side * side * 3];
+    for (y, line) in rgb.chunks_exact_mut(side * 3).enumerate() {
+        let i = y / s;
+        for (x, px) in line.chunks_exact_mut(3).enumerate() {
+            px.copy_from_slice(&cells[i * n + x / s]);
+        }
+    }
+    Ok((side, rgb))
+}
+
+fn write_png(path: &Path, side: usize, rgb: &[u8]) -> Result<()> {
+    let ctx = || format!("cannot write {}", path.display());
+    let file = BufWriter::new(File::create(path).with_context(ctx)?);
+    let mut enc = png::Encoder::new(file, side as u32, side as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().with_context(ctx)?;
+    w.write_image_data(rgb).with_context(ctx)?;
+    w.finish().with_context(ctx)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heatmap_scales_and_marks() {
+        let n = 10;
+        let d: Vec<f64> = (0..n * n)
+            .map(|k| ((k / n) as f64 - (k % n) as f64).abs())
+            .collect();
+        let mut t = TransitionTable {
+            rows: vec![TransitionRow::default(); n],
+            in_component: vec![false; n],
+            reachable_frames: 0,
+        };
+        t.in_component[5] = true;
+        t.rows[5] = TransitionRow {
+            targets: vec![2, 5],
+            probs: vec![0.5, 0.5],
+        };
+        let (side, rgb) = heatmap(&d, n, &t).unwrap();
+        assert_eq!(side, 260); // 26 px per cell
+        let px = |x: usize, y: usize| &rgb[(y * side + x) * 3..][..3];
+        assert_eq!(px(0, 0), [0, 0, 0]); // D_00 = 0
+        assert_eq!(px(259, 0), [255, 255, 255]); // D_09 = max
+        assert_eq!(px(2 * 26 + 3, 5 * 26 + 25), [255, 40, 40]); // leap 5 -> 2
+        assert_eq!(px(5 * 26, 5 * 26), [40, 255, 80]); // stay 5 -> 5
+        assert_eq!(px(3 * 26, 0), [85, 85, 85]); // D_03 = 3/9
+        assert!(heatmap(&d[1..], n, &t).is_err());
+    }
+}

@@ -1,0 +1,6 @@
+//! Subcommands of `cloudloop-play`.
+
+pub mod export;
+pub mod inspect;
+pub mod npy;
+pub mod stream;

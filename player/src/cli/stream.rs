@@ -1,0 +1,191 @@
+//! `stream`: N output frames to a trace, files, and/or stdout.
+
+use std::fs::{self, File};
+use std::io::{BufWriter, ErrorKind, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use cloudloop_player::{BlendMode, FrameView, Player, PlayerOptions};
+
+use super::npy;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BlendArg {
+    /// eq. 6 read as w·L_a + (1-w)·L_b (default).
+    Linear,
+    /// eq. 5, L_a^w · L_b^(1-w).
+    Exact,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutFormat {
+    /// float32 .npy, dequantized, shape (nz, ny, nx).
+    Npy,
+    /// The quantized bytes as stored (little-endian u16 for 16-bit channels).
+    Raw,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct StreamArgs {
+    /// The package.
+    pub package: PathBuf,
+    /// Output frames to produce.
+    #[arg(long)]
+    pub frames: u64,
+    /// Seed of the random walk.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Source frame of output frame 0.
+    #[arg(long, default_value_t = 0)]
+    pub start: u32,
+    /// Attenuation blend in crossfades.
+    #[arg(long, value_enum, default_value_t = BlendArg::Linear)]
+    pub blend: BlendArg,
+    /// Write one JSON object per output frame: {"frame", "a", "b", "w"}.
+    #[arg(long, value_name = "FILE.jsonl")]
+    pub trace: Option<PathBuf>,
+    /// Write every frame's density and attenuation into DIR (created).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// File format for --out.
+    #[arg(long, value_enum, default_value_t = OutFormat::Npy, requires = "out")]
+    pub format: OutFormat,
+    /// Write raw quantized frames (density plane, then attenuation plane) to stdout.
+    #[arg(long)]
+    pub stdout: bool,
+    /// Worker threads (0: one per core, 1: inline).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Skip the CRC check of raw chunks.
+    #[arg(long)]
+    pub no_crc: bool,
+}
+
+struct Outputs {
+    trace: Option<(PathBuf, BufWriter<File>)>,
+    dir: Option<(PathBuf, OutFormat)>,
+    f32buf: Vec<f32>,
+}
+
+impl Outputs {
+    fn write(&mut self, f: &FrameView<'_>) -> Result<()> {
+        if let Some((path, w)) = &mut self.trace {
+            let ctx = || format!("cannot write {}", path.display());
+            serde_json::to_writer(&mut *w, &f.spec).with_context(ctx)?;
+            w.write_all(b"\n").with_context(ctx)?;
+        }
+        if let Some((dir, format)) = &self.dir {
+            let l = f.spec.frame;
+            match format {
+                OutFormat::Npy => {
+                    let shape = npy::zyx(f.dims);
+                    self.f32buf.resize(f.voxels(), 0.0);
+                    f.density_f32(&mut self.f32buf)?;
+                    npy::write(
+                        &dir.join(format!("density_{l:06}.npy")),
+                        &shape,
+                        &self.f32buf,
+                    )?;
+                    f.attenuation_f32(&mut self.f32buf)?;
+                    npy::write(
+                        &dir.join(format!("attenuation_{l:06}.npy")),
+                        &shape,
+                        &self.f32buf,
+                    )?;
+                }
+                OutFormat::Raw => {
+                    write_file(&dir.join(format!("density_{l:06}.raw")), f.density)?;
+                    write_file(&dir.join(format!("attenuation_{l:06}.raw")), f.attenuation)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+}
+
+pub fn run(a: &StreamArgs) -> Result<ExitCode> {
+    let opts = PlayerOptions {
+        seed: a.seed,
+        start: a.start,
+        blend: match a.blend {
+            BlendArg::Linear => BlendMode::Linear,
+            BlendArg::Exact => BlendMode::Exact,
+        },
+        check_raw_crc: !a.no_crc,
+        threads: a.threads,
+        ..PlayerOptions::default()
+    };
+    let mut player = Player::open_with(&a.package, opts)?;
+    let s = player.schedule();
+    if s.start_adjusted() {
+        eprintln!(
+            "cloudloop-play: {}: start frame {} is past the reachable region; starting at {}",
+            a.package.display(),
+            s.requested_start(),
+            s.start()
+        );
+    }
+    let trace = match &a.trace {
+        Some(p) => {
+            let f = File::create(p).with_context(|| format!("cannot create {}", p.display()))?;
+            Some((p.clone(), BufWriter::new(f)))
+        }
+        None => None,
+    };
+    if let Some(dir) = &a.out {
+        fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let mut out = Outputs {
+        trace,
+        dir: a.out.clone().map(|d| (d, a.format)),
+        f32buf: Vec::new(),
+    };
+    let stdout = std::io::stdout();
+    let mut so = stdout.lock();
+    let t0 = Instant::now();
+    let (mut frames, mut crossfades, mut closed) = (0u64, 0u64, false);
+    for _ in 0..a.frames {
+        let f = player.next_frame()?;
+        out.write(&f)?;
+        if a.stdout {
+            match so
+                .write_all(f.density)
+                .and_then(|_| so.write_all(f.attenuation))
+            {
+                Ok(()) => {}
+                Err(e) if e.kind() == ErrorKind::BrokenPipe => {
+                    closed = true;
+                    break;
+                }
+                Err(e) => return Err(e).context("cannot write frames to stdout"),
+            }
+        }
+        frames += 1;
+        crossfades += f.spec.is_crossfade() as u64;
+    }
+    if a.stdout && !closed {
+        match so.flush() {
+            Err(e) if e.kind() != ErrorKind::BrokenPipe => {
+                return Err(e).context("cannot write frames to stdout")
+            }
+            _ => {}
+        }
+    }
+    if let Some((p, w)) = &mut out.trace {
+        w.flush()
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "cloudloop-play: {frames} frames in {secs:.3} s ({:.1} fps), {crossfades} crossfades{}",
+        frames as f64 / secs.max(1e-9),
+        if closed { "; stdout closed" } else { "" }
+    );
+    Ok(ExitCode::SUCCESS)
+}
