@@ -82,8 +82,14 @@ pub fn attenuation_exact(w: f32, la: f32, lb: f32) -> f32 {
 pub fn lerp_q8(w: f32, a: &[u8], b: &[u8], out: &mut [u8]) {
     let wa = (w.clamp(0.0, 1.0) * 65536.0).round() as u32;
     let wb = 65536 - wa;
+    // Cannot overflow (wa + wb = 2^16, x, y <= 255); wrapping ops keep the loop free of
+    // overflow checks (debug assertions are on in the dev profile) so it vectorises.
     for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-        *o = ((wa * x as u32 + wb * y as u32 + 32768) >> 16) as u8;
+        let v = wa
+            .wrapping_mul(x as u32)
+            .wrapping_add(wb.wrapping_mul(y as u32))
+            .wrapping_add(32768);
+        *o = (v >> 16) as u8;
     }
 }
 
@@ -98,7 +104,12 @@ pub fn lerp_q16(w: f32, a: &[u8], b: &[u8], out: &mut [u8]) {
     {
         let x = u16::from_le_bytes([x[0], x[1]]) as u64;
         let y = u16::from_le_bytes([y[0], y[1]]) as u64;
-        let v = ((wa * x + wb * y + (1 << 31)) >> 32) as u16;
+        // < 2^48: no overflow; wrapping ops avoid overflow checks in the hot loop.
+        let v = (wa
+            .wrapping_mul(x)
+            .wrapping_add(wb.wrapping_mul(y))
+            .wrapping_add(1 << 31)
+            >> 32) as u16;
         o.copy_from_slice(&v.to_le_bytes());
     }
 }

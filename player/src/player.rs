@@ -24,9 +24,12 @@
 //!
 //! # Memory
 //!
-//! The package stays mapped, never loaded whole: memory use is the reusable buffers (at most
-//! five planes per channel) plus whatever pages of the map the OS keeps cached. A [`Package`]
-//! is `Sync`: several players on several threads can share one through an [`Arc`].
+//! The package stays mapped, never loaded whole (unless opened with [`ReadMode::Read`]): memory
+//! use is the reusable buffers (at most three planes per channel: two decoded sources and one
+//! blend output; the 256×256 exact tables, at most m-1 of them) plus whatever pages of the map
+//! the OS keeps cached, whatever the package length. A [`Package`] is `Sync`: several players
+//! on several threads can share one through an [`Arc`]; each player has its own thread pool
+//! of [`PlayerOptions::threads`] workers.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
@@ -569,15 +572,25 @@ struct Pool {
     shared: Arc<Shared>,
     work: Option<Box<Work>>,
     path: PathBuf,
-    _threads: rayon::ThreadPool,
+    threads: Option<rayon::ThreadPool>,
+    handles: Vec<std::thread::JoinHandle<()>>,
 }
 
 impl Pool {
     fn start(work: Box<Work>, threads: usize) -> Result<Pool, PlayerError> {
         let path = work.pkg.path().to_path_buf();
+        // Our own threads, so that dropping the player can join them: nothing of a dropped
+        // player keeps running (or allocating) afterwards.
+        let mut handles = Vec::with_capacity(threads);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
-            .thread_name(|i| format!("cloudloop-play-{i}"))
+            .spawn_handler(|t| {
+                let h = std::thread::Builder::new()
+                    .name(format!("cloudloop-play-{}", t.index()))
+                    .spawn(|| t.run())?;
+                handles.push(h);
+                Ok(())
+            })
             .build()
             .map_err(|e| PlayerError::Resource {
                 path: path.clone(),
@@ -605,7 +618,8 @@ impl Pool {
             shared,
             work: Some(work),
             path,
-            _threads: pool,
+            threads: Some(pool),
+            handles,
         })
     }
 
@@ -633,9 +647,14 @@ impl Pool {
 }
 
 impl Drop for Pool {
+    /// Stop the service job, terminate the pool and join its threads.
     fn drop(&mut self) {
         lock(&self.shared.slot).state = State::Shutdown;
         self.shared.request.notify_one();
+        drop(self.threads.take());
+        for h in self.handles.drain(..) {
+            let _ = h.join();
+        }
     }
 }
 

@@ -1,14 +1,19 @@
 //! Background production: a [`Player`] on its own thread, `depth` frames ahead of the consumer.
 //!
-//! Frames travel as [`OwnedFrame`]s through a bounded channel; the consumer hands each one back
+//! Frames travel as [`OwnedFrame`]s through a bounded queue; the consumer hands each one back
 //! with [`Prefetcher::recycle`] and the producer refills it, so in steady state nothing is
 //! allocated. `depth + 3` frames are allocated up front: enough that the producer always finds
 //! a free one while the consumer holds one frame at a time. A consumer that keeps more frames
 //! (or never recycles) makes the producer allocate replacements instead of stalling.
+//!
+//! The queues are a mutex, two condition variables and preallocated `VecDeque`/`Vec`s rather
+//! than `std::sync::mpsc`: a std channel allocates its waiter list the first time a side
+//! actually blocks, which happens at a timing-dependent moment (measured: a 96-byte allocation
+//! the first time the frame channel filled up, sometimes long after warm-up).
 
+use std::collections::VecDeque;
 use std::path::Path;
-use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
-use std::sync::Arc;
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 
 use cloudloop_format::ChannelInfo;
@@ -75,52 +80,108 @@ impl OwnedFrame {
 /// A player running ahead on its own thread.
 #[derive(Debug)]
 pub struct Prefetcher {
-    full: Option<Receiver<Result<OwnedFrame, PlayerError>>>,
-    free: SyncSender<OwnedFrame>,
+    shared: Arc<Shared>,
     thread: Option<JoinHandle<()>>,
     path: Arc<Path>,
 }
 
+#[derive(Debug)]
+struct Queues {
+    /// Produced frames (or the producer's error), at most `depth`.
+    full: VecDeque<Result<OwnedFrame, PlayerError>>,
+    depth: usize,
+    /// Recycled frames, at most its preallocated capacity.
+    free: Vec<OwnedFrame>,
+    /// The consumer is gone.
+    closed: bool,
+    /// The producer is gone.
+    done: bool,
+}
+
+#[derive(Debug)]
+struct Shared {
+    q: Mutex<Queues>,
+    /// Signalled when a frame is queued or the producer ends.
+    ready: Condvar,
+    /// Signalled when a frame is taken or the consumer ends.
+    space: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Queues> {
+        self.q.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+/// Marks the producer as ended however its thread ends (a panic included).
+struct Done<'a>(&'a Shared);
+
+impl Drop for Done<'_> {
+    fn drop(&mut self) {
+        self.0.lock().done = true;
+        self.0.ready.notify_all();
+    }
+}
+
+fn produce(shared: &Shared, mut player: Player, path: Arc<Path>) {
+    let _done = Done(shared);
+    loop {
+        let recycled = shared.lock().free.pop();
+        let mut frame = recycled.unwrap_or_else(|| OwnedFrame::empty(&player, path.clone()));
+        let msg = match player.next_frame() {
+            Ok(v) => {
+                frame.fill(&v);
+                Ok(frame)
+            }
+            Err(e) => Err(e),
+        };
+        let stop = msg.is_err();
+        let mut g = shared.lock();
+        while g.full.len() >= g.depth && !g.closed {
+            g = shared.space.wait(g).unwrap_or_else(PoisonError::into_inner);
+        }
+        if g.closed {
+            return;
+        }
+        g.full.push_back(msg);
+        shared.ready.notify_one();
+        if stop {
+            return;
+        }
+    }
+}
+
 impl Prefetcher {
     /// Start `player` on a thread that stays up to `depth` (at least 1) frames ahead.
-    pub fn spawn(mut player: Player, depth: usize) -> Result<Prefetcher, PlayerError> {
+    pub fn spawn(player: Player, depth: usize) -> Result<Prefetcher, PlayerError> {
         let depth = depth.max(1);
         let path: Arc<Path> = Arc::from(player.package().path());
-        let (full_tx, full_rx) = mpsc::sync_channel(depth);
-        let (free_tx, free_rx) = mpsc::sync_channel::<OwnedFrame>(depth + 3);
+        let mut free = Vec::with_capacity(depth + 3);
         for _ in 0..depth + 3 {
-            // Cannot fail: the channel has room and its receiver is alive.
-            let _ = free_tx.try_send(OwnedFrame::empty(&player, path.clone()));
+            free.push(OwnedFrame::empty(&player, path.clone()));
         }
-        let p = path.clone();
+        let shared = Arc::new(Shared {
+            q: Mutex::new(Queues {
+                full: VecDeque::with_capacity(depth),
+                depth,
+                free,
+                closed: false,
+                done: false,
+            }),
+            ready: Condvar::new(),
+            space: Condvar::new(),
+        });
+        let (sh, p) = (shared.clone(), path.clone());
         let thread = std::thread::Builder::new()
             .name("cloudloop-prefetch".into())
-            .spawn(move || loop {
-                let mut frame = match free_rx.try_recv() {
-                    Ok(f) => f,
-                    Err(TryRecvError::Empty) => OwnedFrame::empty(&player, p.clone()),
-                    Err(TryRecvError::Disconnected) => return,
-                };
-                let msg = match player.next_frame() {
-                    Ok(v) => {
-                        frame.fill(&v);
-                        Ok(frame)
-                    }
-                    Err(e) => Err(e),
-                };
-                let stop = msg.is_err();
-                if full_tx.send(msg).is_err() || stop {
-                    return;
-                }
-            })
+            .spawn(move || produce(&sh, player, p))
             .map_err(|source| PlayerError::Resource {
                 path: path.to_path_buf(),
                 action: "cannot start the prefetch thread",
                 source,
             })?;
         Ok(Prefetcher {
-            full: Some(full_rx),
-            free: free_tx,
+            shared,
             thread: Some(thread),
             path,
         })
@@ -136,32 +197,50 @@ impl Prefetcher {
     /// The next frame, waiting for it if the producer is behind. After a producer error the
     /// error is returned once; later calls report that the producer stopped.
     pub fn recv(&self) -> Result<OwnedFrame, PlayerError> {
-        match self.full.as_ref().map(|r| r.recv()) {
-            Some(Ok(m)) => m,
-            _ => Err(self.stopped()),
+        let mut g = self.shared.lock();
+        loop {
+            if let Some(m) = g.full.pop_front() {
+                self.shared.space.notify_one();
+                return m;
+            }
+            if g.done {
+                return Err(self.stopped());
+            }
+            g = self
+                .shared
+                .ready
+                .wait(g)
+                .unwrap_or_else(PoisonError::into_inner);
         }
     }
 
     /// The next frame if one is ready, without waiting (a real-time consumer's call).
     pub fn try_recv(&self) -> Option<Result<OwnedFrame, PlayerError>> {
-        match self.full.as_ref()?.try_recv() {
-            Ok(m) => Some(m),
-            Err(TryRecvError::Empty) => None,
-            Err(TryRecvError::Disconnected) => Some(Err(self.stopped())),
+        let mut g = self.shared.lock();
+        match g.full.pop_front() {
+            Some(m) => {
+                self.shared.space.notify_one();
+                Some(m)
+            }
+            None if g.done => Some(Err(self.stopped())),
+            None => None,
         }
     }
 
     /// Hand a frame's buffers back for reuse.
     pub fn recycle(&self, frame: OwnedFrame) {
-        // A full free list (the consumer returned more than it took) just drops the frame.
-        let _ = self.free.try_send(frame);
+        let mut g = self.shared.lock();
+        // Beyond the preallocated list (the consumer returned more than it took): drop it.
+        if g.free.len() < g.free.capacity() {
+            g.free.push(frame);
+        }
     }
 }
 
 impl Drop for Prefetcher {
     fn drop(&mut self) {
-        // Closing the frame channel makes the producer's next send fail, which ends it.
-        drop(self.full.take());
+        self.shared.lock().closed = true;
+        self.shared.space.notify_all();
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
