@@ -227,7 +227,7 @@ pub fn bake(
     obs.stage_start(Stage::Ingest, inputs.len() as u64);
     let iopts = IngestOptions {
         grid: opts.grid.clone(),
-        raw: opts.raw.clone(),
+        raw: opts.raw,
         clamp: opts.clamp,
         min_frames: 2 * m + 2,
     };
