@@ -1,0 +1,168 @@
+//! `cloudloop-bench`: every stage of cloudloop measured against its naive form and against the
+//! machine's limit, in one run, printed as one table (`make bench` = `--full`, `make bench-quick`
+//! = `--quick`, the default). Not a timed test: every timed figure is a ratio measured in the
+//! same run, because the machine is shared and noisy.
+//!
+//! The bench builds its own inputs (a deterministic synthetic sequence, written as `.raw` f32
+//! frames into a temporary folder) and runs the release `cloudloop-bake` / `cloudloop-play`
+//! binaries found next to itself in `target/release/`.
+
+mod child;
+mod limits;
+mod machine;
+mod report;
+mod stages;
+mod synthetic;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+
+use report::Report;
+
+/// What one mode measures.
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub full: bool,
+    /// The main workload: frames × cube side.
+    pub frames: usize,
+    pub side: usize,
+    /// Cube sides on which the attenuation is compared with the full per-voxel ray march.
+    pub march_sides: Vec<usize>,
+    /// Bytes of the bandwidth measurement buffers.
+    pub bandwidth_bytes: usize,
+    /// Seconds of playback per player measurement.
+    pub play_seconds: f64,
+    /// Scaling: frame counts at side `scale_side`, and sides at `scale_frames` frames.
+    pub scale_counts: Vec<usize>,
+    pub scale_side: usize,
+    pub scale_sides: Vec<usize>,
+    pub scale_frames: usize,
+    /// Repetitions of the fast/naive distance kernels.
+    pub distance_reps: usize,
+}
+
+impl Config {
+    fn quick() -> Config {
+        Config {
+            full: false,
+            frames: 32,
+            side: 64,
+            march_sides: vec![64],
+            bandwidth_bytes: 128 << 20,
+            play_seconds: 1.0,
+            scale_counts: vec![16, 32, 64],
+            scale_side: 48,
+            scale_sides: vec![32, 48, 64],
+            scale_frames: 16,
+            distance_reps: 3,
+        }
+    }
+    fn full() -> Config {
+        Config {
+            full: true,
+            frames: 64,
+            side: 128,
+            march_sides: vec![64, 128],
+            bandwidth_bytes: 512 << 20,
+            play_seconds: 3.0,
+            scale_counts: vec![16, 32, 64, 128],
+            scale_side: 64,
+            scale_sides: vec![32, 64, 128],
+            scale_frames: 32,
+            distance_reps: 2,
+        }
+    }
+}
+
+fn samples_dir() -> Option<PathBuf> {
+    let compiled = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../samples"));
+    [compiled, PathBuf::from("samples")]
+        .into_iter()
+        .find(|p| p.join("mantaflow-steady").is_dir())
+}
+
+const USAGE: &str = "usage: cloudloop-bench [--quick | --full]
+  --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
+  --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
+Needs the release binaries: cargo build --release --workspace --bins";
+
+fn main() -> ExitCode {
+    let mut cfg = Config::quick();
+    for a in std::env::args().skip(1) {
+        match a.as_str() {
+            "--quick" => cfg = Config::quick(),
+            "--full" => cfg = Config::full(),
+            "-h" | "--help" => {
+                println!("{USAGE}");
+                return ExitCode::SUCCESS;
+            }
+            other => {
+                eprintln!("cloudloop-bench: unknown argument {other:?}\n{USAGE}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    match run(&cfg) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("cloudloop-bench: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cfg: &Config) -> anyhow::Result<()> {
+    let t_all = Instant::now();
+    let bins = stages::Bins {
+        bake: child::sibling_binary("cloudloop-bake")?,
+        play: child::sibling_binary("cloudloop-play")?,
+    };
+    if cfg!(debug_assertions) {
+        eprintln!("cloudloop-bench: warning: this is a debug build; run `make bench` for numbers");
+    }
+    let tmp = tempfile::Builder::new()
+        .prefix("cloudloop-bench-")
+        .tempdir()
+        .context("creating a temporary folder")?;
+    let mut r = Report::default();
+    println!(
+        "cloudloop-bench {}  (workload {} frames x {}^3; temp {})",
+        if cfg.full { "--full" } else { "--quick" },
+        cfg.frames,
+        cfg.side,
+        tmp.path().display()
+    );
+
+    r.section("machine");
+    let m = machine::Machine::probe();
+    print!("{}", m.describe());
+    r.row("load average at start (1/5/15 min)", machine::loadavg());
+
+    let lim = stages::limits(&mut r, cfg);
+
+    let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
+    ctx.workload(&mut r)?;
+    ctx.distances(&mut r);
+    ctx.attenuation(&mut r);
+    ctx.write_workload(&mut r)?;
+    ctx.bake(&mut r)?;
+    match samples_dir() {
+        Some(dir) => ctx.bake_samples(&mut r, &dir)?,
+        None => r.note("samples/ not found: the shipped-sample rows are skipped"),
+    }
+    ctx.player(&mut r)?;
+    ctx.blend(&mut r)?;
+    ctx.scaling(&mut r)?;
+
+    r.summary();
+    r.section("end");
+    r.row("load average at end (1/5/15 min)", machine::loadavg());
+    r.row("bench wall time", report::secs(t_all.elapsed().as_secs_f64()));
+    if r.goals.is_empty() {
+        bail!("no goal was evaluated");
+    }
+    Ok(())
+}
