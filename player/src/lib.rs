@@ -1,1 +1,2 @@
-
+#[cfg(feature = "render")]
+pub mod render;
