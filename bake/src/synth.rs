@@ -7,17 +7,19 @@
 //! * an emitter near the floor that **orbits** on a horizontal circle with a period of
 //!   [`SynthOptions::period`] frames, with a fixed number of solver steps per frame, so the flow
 //!   locks onto the period and frames recur (a fixed emitter only gives a statistically steady
-//!   flow whose frames never come back close to an earlier one);
+//!   flow: in Mantaflow, none of 60 frames had a close match 10 or more frames away);
 //! * buoyancy (temperature lifts, density weighs), vorticity confinement;
 //! * pressure projection by a fixed number of Jacobi iterations (warm-started from the
 //!   previous step's pressure), walls on the sides and floor, open top (`p = 0` above it);
-//! * semi-Lagrangian advection (RK2 back-trace, trilinear) of everything;
+//! * semi-Lagrangian advection (RK2 back-trace, trilinear, clamped to the grid) of everything,
+//!   with magnitudes below 1e-9 flushed to 0 (no subnormals, exactly empty space);
 //! * exponential dissipation of density, temperature and velocity, which balances the
 //!   emission so the sequence becomes statistically steady after the warm-up.
 //!
 //! Velocities are in voxels per frame; one solver step advances `1 / steps_per_frame` frames.
-//! Physical constants are scaled with the grid size so a 32³ and a 128³ run show the same
-//! plume at different resolutions.
+//! Physical constants are scaled with the grid size so a 32³ and a 128³ run show roughly the
+//! same plume at different resolutions. The plume rises to the top within the density
+//! lifetime (20 frames) and partly leaves through the open top.
 //!
 //! Determinism: the only randomness is a seeded hash-based value noise in the emitter; every
 //! pass is a per-cell map that reads shared buffers and writes disjoint z-slabs (rayon), so the
@@ -48,8 +50,9 @@ pub struct SynthOptions {
     pub vorticity: f32,
     /// Relative amplitude of the emitter's seeded value noise in `[0, 1]`: a fine texture on
     /// the emitted density and heat, and a slow wobble of the orbit radius and of the
-    /// emission strength. 0 gives a strictly periodic emitter (the flow then settles into an
-    /// exact cycle); larger values give recurrences that are close but not exact.
+    /// emission strength. 0 gives a strictly periodic emitter (closest recurrences; the flow
+    /// itself still varies a little from orbit to orbit); larger values give recurrences that
+    /// are close but clearly not exact.
     pub noise: f32,
 }
 
@@ -203,11 +206,12 @@ struct Physics {
     weight: f32,
     /// Vorticity confinement ε (voxels / frame).
     confinement: f32,
-    /// Per-step decay factors.
+    /// Per-step decay factors (lifetimes in frames: 20 each).
     vel_decay: f32,
     rho_decay: f32,
     temp_decay: f32,
-    /// Emitter.
+    /// Emitter: orbit centre, radius and height, sphere radius (voxels), emission rates per
+    /// frame, upward push (voxels / frame), period (frames), starting angle, noise.
     centre: [f32; 2],
     orbit_radius: f32,
     height: f32,
@@ -215,7 +219,7 @@ struct Physics {
     rho_rate: f32,
     temp_rate: f32,
     push: f32,
-    period: f32,
+    period: usize,
     phase0: f32,
     noise: f32,
     noise_freq: f32,
@@ -245,7 +249,7 @@ impl Physics {
             rho_rate: 2.0,
             temp_rate: 3.0,
             push: 1.5 * s,
-            period: opts.period as f32,
+            period: opts.period,
             phase0: hash01(opts.seed, [0x5eed, 0, 0, 0]) * TAU,
             noise: opts.noise,
             noise_freq: 6.0 / (0.09 * n),
@@ -316,9 +320,19 @@ impl Solver {
     }
 
     fn advance_step(&mut self) {
-        // Emitter time at the middle of the step, in frames.
-        let t = (self.step as f32 + 0.5) * self.phys.dt;
-        emit(&mut self.vel, &mut self.scal, self.n, &self.phys, t);
+        // Emitter time at the middle of the step, in frames, and the orbit phase in [0, 1)
+        // from the integer step count, so the emitter is exactly periodic in frames.
+        let steps_per_orbit = (self.phys.period * self.steps_per_frame) as u64;
+        let t = ((self.step as f64 + 0.5) / self.steps_per_frame as f64) as f32;
+        let phase = ((self.step % steps_per_orbit) as f64 + 0.5) / steps_per_orbit as f64;
+        emit(
+            &mut self.vel,
+            &mut self.scal,
+            self.n,
+            &self.phys,
+            t,
+            phase as f32,
+        );
         curl(&self.vel, self.n, &mut self.vel_tmp, &mut self.div);
         apply_forces(
             &mut self.vel,
@@ -399,8 +413,15 @@ fn value_noise4(seed: u64, p: [f32; 4]) -> f32 {
 }
 
 /// Adds density, heat and an upward push inside the orbiting spherical emitter.
-fn emit(vel: &mut [[f32; 3]], scal: &mut [[f32; 2]], n: [usize; 3], ph: &Physics, t: f32) {
-    let angle = ph.phase0 + TAU * (t / ph.period);
+fn emit(
+    vel: &mut [[f32; 3]],
+    scal: &mut [[f32; 2]],
+    n: [usize; 3],
+    ph: &Physics,
+    t: f32,
+    phase: f32,
+) {
+    let angle = ph.phase0 + TAU * phase;
     let slow =
         |k: f32| 2.0 * value_noise4(ph.seed ^ 0xabcd, [k, 0.5, 0.5, t * ph.wobble_rate]) - 1.0;
     // Slow wobble of the orbit radius and of the emission strength.
@@ -685,6 +706,20 @@ fn gather<const C: usize>(f: &[[f32; C]], n: [usize; 3], st: Stencil) -> [f32; C
     out
 }
 
+/// Values below this magnitude are set to 0 after each advection: the exponential tails that
+/// interpolation spreads into empty space would otherwise end up as subnormal floats (slow
+/// arithmetic) and leave no part of the grid exactly empty for a renderer's space skipping.
+const FLUSH_BELOW: f32 = 1e-9;
+
+#[inline(always)]
+fn flush(v: f32) -> f32 {
+    if v.abs() < FLUSH_BELOW {
+        0.0
+    } else {
+        v
+    }
+}
+
 /// Semi-Lagrangian advection of velocity, density and temperature (RK2 back-trace through
 /// the current velocity), with the per-step dissipation applied.
 fn advect(
@@ -720,11 +755,11 @@ fn advect(
                     let v = gather(vel, n, src);
                     let s = gather(scal, n, src);
                     vo[l] = [
-                        v[0] * ph.vel_decay,
-                        v[1] * ph.vel_decay,
-                        v[2] * ph.vel_decay,
+                        flush(v[0] * ph.vel_decay),
+                        flush(v[1] * ph.vel_decay),
+                        flush(v[2] * ph.vel_decay),
                     ];
-                    so[l] = [s[0] * ph.rho_decay, s[1] * ph.temp_decay];
+                    so[l] = [flush(s[0] * ph.rho_decay), flush(s[1] * ph.temp_decay)];
                 }
             }
         });

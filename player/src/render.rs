@@ -359,7 +359,8 @@ impl BrickMap {
     fn brick_of(&self, p: Vec3) -> [usize; 3] {
         let mut b = [0usize; 3];
         for k in 0..3 {
-            let f = ((p[k] + 1.0) / BRICK as f32).floor();
+            // Truncation is floor for the positive values that matter; negatives map to 0.
+            let f = (p[k] + 1.0) / BRICK as f32;
             b[k] = if f > 0.0 {
                 (f as usize).min(self.bdims[k] - 1)
             } else {
@@ -598,9 +599,14 @@ fn trilinear(f: &[f32], dims: [usize; 3], p: Vec3, zero_outside: bool) -> f32 {
     } else if (0..3).any(|k| !(q[k] > -1.0 && q[k] < n[k])) {
         return 0.0;
     }
-    let fl = q.floor();
-    let t = q - fl;
-    let (x0, y0, z0) = (fl.x as i64, fl.y as i64, fl.z as i64);
+    // Here q > -1 on every axis, so truncating q + 1 is floor(q) + 1 (and avoids a libm
+    // `floorf` call on targets without SSE4.1).
+    let (x0, y0, z0) = (
+        (q.x + 1.0) as i64 - 1,
+        (q.y + 1.0) as i64 - 1,
+        (q.z + 1.0) as i64 - 1,
+    );
+    let t = q - Vec3::new(x0 as f32, y0 as f32, z0 as f32);
     let slab = nx * ny;
     if x0 >= 0 && y0 >= 0 && z0 >= 0 && (x0 as usize) + 1 < nx && (y0 as usize) + 1 < ny && {
         (z0 as usize) + 1 < nz
@@ -880,12 +886,17 @@ fn invalid_input(msg: String) -> io::Error {
     io::Error::new(io::ErrorKind::InvalidInput, msg)
 }
 
-fn check_rgb8(what: &str, width: usize, height: usize, rgb8: &[u8]) -> io::Result<()> {
+fn check_size(what: &str, width: usize, height: usize) -> io::Result<()> {
     if width == 0 || height == 0 || width > u16::MAX as usize || height > u16::MAX as usize {
         return Err(invalid_input(format!(
             "{what}: image size {width}x{height} must be between 1 and 65535 per side"
         )));
     }
+    Ok(())
+}
+
+fn check_rgb8(what: &str, width: usize, height: usize, rgb8: &[u8]) -> io::Result<()> {
+    check_size(what, width, height)?;
     if rgb8.len() != width * height * 3 {
         return Err(invalid_input(format!(
             "{what}: expected {} RGB bytes for {width}x{height}, got {}",
@@ -955,7 +966,7 @@ impl GifWriter<BufWriter<File>> {
 impl<W: Write> GifWriter<W> {
     /// Starts a GIF on any writer.
     pub fn new(writer: W, width: usize, height: usize, delay_cs: u16) -> io::Result<Self> {
-        check_rgb8("gif", width, height, &vec![0; width * height * 3])?;
+        check_size("gif", width, height)?;
         let mut encoder =
             gif::Encoder::new(writer, width as u16, height as u16, &[]).map_err(gif_err)?;
         encoder.set_repeat(gif::Repeat::Infinite).map_err(gif_err)?;

@@ -66,7 +66,10 @@ fn write_npy(path: &Path, dims: [usize; 3], data: &[f32]) -> Result<()> {
 }
 
 fn main() -> Result<()> {
-    let args = Args::parse();
+    run(Args::parse())
+}
+
+fn run(args: Args) -> Result<()> {
     let defaults = SynthOptions::default();
     let opts = SynthOptions {
         size: args.size,
@@ -116,4 +119,61 @@ fn main() -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn npy_frames_are_zyx_c_order_float32() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("frame_0000.npy");
+        let dims = [4, 3, 2];
+        let data: Vec<f32> = (0..24).map(|i| i as f32 * 0.5).collect();
+        write_npy(&path, dims, &data).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+        assert_eq!(npy.shape(), &[2, 3, 4]);
+        assert_eq!(npy.order(), npyz::Order::C);
+        assert_eq!(npy.dtype(), npyz::DType::Plain("<f4".parse().unwrap()));
+        let back: Vec<f32> = npy.into_vec().unwrap();
+        assert_eq!(back, data);
+    }
+
+    #[test]
+    fn cli_writes_numbered_frames() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("new/sub");
+        let args = Args::try_parse_from([
+            "cloudloop-synth",
+            "--size",
+            "12",
+            "--frames",
+            "3",
+            "--warmup",
+            "2",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .unwrap();
+        run(args).unwrap();
+        let mut names: Vec<String> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(
+            names,
+            ["frame_0000.npy", "frame_0001.npy", "frame_0002.npy"]
+        );
+        let bytes = std::fs::read(out.join("frame_0002.npy")).unwrap();
+        let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+        assert_eq!(npy.shape(), &[12, 12, 12]);
+        let v: Vec<f32> = npy.into_vec().unwrap();
+        assert!(v.iter().all(|x| x.is_finite() && *x >= 0.0) && v.iter().any(|x| *x > 0.0));
+        let bad = Args::try_parse_from(["cloudloop-synth", "--size", "2", "--out", "x"]).unwrap();
+        assert!(run(bad).is_err());
+    }
 }
