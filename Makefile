@@ -1,6 +1,6 @@
 # cloudloop — the two commands: `make demo`, `make test`.
 CARGO ?= cargo
-BIN := target/debug
+BIN := $(or $(CARGO_TARGET_DIR),target)/debug
 OUT ?= out/demo
 DEMO_FRAMES ?= 120
 DEMO_SIZE ?= 256x256
@@ -22,10 +22,11 @@ test:
 
 demo: build
 	@mkdir -p $(OUT)
-	$(BIN)/cloudloop-bake $(SAMPLE) -o $(OUT)/steady.cloudloop
+	$(BIN)/cloudloop-bake $(SAMPLE) -o $(OUT)/steady.cloudloop --extinction 1.5
 	$(BIN)/cloudloop-play inspect $(OUT)/steady.cloudloop
-	$(BIN)/cloudloop-play stream $(OUT)/steady.cloudloop --frames $(DEMO_FRAMES) --seed 7 --trace $(OUT)/trace.jsonl
-	@echo "demo output in $(OUT)/"
+	$(BIN)/cloudloop-play render $(OUT)/steady.cloudloop --frames $(DEMO_FRAMES) --seed 7 \
+		--size $(DEMO_SIZE) --fov 28 --out $(OUT)/frames --gif $(OUT)/cloud.gif
+	@echo "demo: package $(OUT)/steady.cloudloop, frames $(OUT)/frames/, animation $(OUT)/cloud.gif"
 
 bench:
 	$(CARGO) run --release -p cloudloop-bench -- --full

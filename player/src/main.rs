@@ -30,6 +30,8 @@ enum Command {
     Verify(cli::inspect::VerifyArgs),
     /// Export distances, transitions, a frame channel, or a distance heatmap.
     Export(cli::export::ExportArgs),
+    /// Render the endless sequence with the preview renderer (PNG frames, optional GIF).
+    Render(cli::render::RenderArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +41,7 @@ fn main() -> ExitCode {
         Command::Inspect(a) => cli::inspect::inspect(&a),
         Command::Verify(a) => cli::inspect::verify(&a),
         Command::Export(a) => cli::export::run(&a),
+        Command::Render(a) => cli::render::run(&a),
     };
     match result {
         Ok(code) => code,

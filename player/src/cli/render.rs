@@ -1,0 +1,214 @@
+//! `render`: stream the endless sequence through the preview renderer into PNGs (and a GIF).
+
+use std::fs;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use cloudloop_player::render::{
+    write_png, Camera, GifWriter, Lighting, RenderScratch, RenderSettings, Volume,
+};
+use cloudloop_player::{BlendMode, Player, PlayerOptions};
+
+use super::stream::BlendArg;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LightingArg {
+    /// Use the package's precomputed sun attenuation L (the paper's method).
+    Precomputed,
+    /// March toward the sun at every sample (the baseline without precomputation).
+    Raymarch,
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("{s:?}: expected WIDTHxHEIGHT, e.g. 256x256"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("{v:?} is not a pixel count"))
+    };
+    Ok((p(w)?, p(h)?))
+}
+
+fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f32>()
+                .map_err(|_| format!("{p:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    v.try_into()
+        .map_err(|_| format!("{s:?}: expected three comma-separated numbers"))
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RenderArgs {
+    /// The package.
+    pub package: PathBuf,
+    /// Output frames to render.
+    #[arg(long, default_value_t = 120)]
+    pub frames: u64,
+    /// Seed of the random walk.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Source frame of output frame 0.
+    #[arg(long, default_value_t = 0)]
+    pub start: u32,
+    /// Image size.
+    #[arg(long, value_parser = parse_size, default_value = "256x256")]
+    pub size: (usize, usize),
+    /// Folder for frame_000000.png, ... (created).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Sun lighting: the package's precomputed L, or a ray march toward the sun per sample.
+    #[arg(long, value_enum, default_value_t = LightingArg::Precomputed)]
+    pub lighting: LightingArg,
+    /// Attenuation blend in crossfades (precomputed lighting).
+    #[arg(long, value_enum, default_value_t = BlendArg::Linear)]
+    pub blend: BlendArg,
+    /// Also write an animated GIF of the sequence.
+    #[arg(long, value_name = "FILE.gif")]
+    pub gif: Option<PathBuf>,
+    /// GIF frame rate.
+    #[arg(long, default_value_t = 25)]
+    pub fps: u16,
+    /// Camera-ray step in voxel lengths (the light march of --lighting raymarch uses it too).
+    #[arg(long, default_value_t = 0.5)]
+    pub step: f32,
+    /// Camera position in world units (default: a 3/4 view framing the volume).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub eye: Option<[f32; 3]>,
+    /// Point the camera looks at, world units (default: the volume's centre).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub target: Option<[f32; 3]>,
+    /// Vertical field of view in degrees.
+    #[arg(long)]
+    pub fov: Option<f32>,
+    /// Exposure multiplier before sRGB encoding.
+    #[arg(long, default_value_t = 1.0)]
+    pub exposure: f32,
+    /// Write no PNGs (only the GIF and the timing).
+    #[arg(long)]
+    pub no_png: bool,
+}
+
+pub fn run(a: &RenderArgs) -> Result<ExitCode> {
+    let (width, height) = a.size;
+    if a.fps == 0 {
+        bail!("--fps must be at least 1");
+    }
+    let opts = PlayerOptions {
+        seed: a.seed,
+        start: a.start,
+        blend: match a.blend {
+            BlendArg::Linear => BlendMode::Linear,
+            BlendArg::Exact => BlendMode::Exact,
+        },
+        ..PlayerOptions::default()
+    };
+    let mut player = Player::open_with(&a.package, opts)?;
+    let meta = player.package().meta().clone();
+    let dims = player.dims();
+    let mut camera = Camera::framing(dims, meta.voxel_size);
+    if let Some(e) = a.eye {
+        camera.eye = e;
+    }
+    if let Some(t) = a.target {
+        camera.target = t;
+    }
+    if let Some(f) = a.fov {
+        camera.fov_y_deg = f;
+    }
+    let settings = RenderSettings {
+        width,
+        height,
+        step: a.step,
+        sun_direction: meta.sun_direction,
+        extinction: meta.extinction,
+        exposure: a.exposure,
+        ..RenderSettings::default()
+    };
+    fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+    let mut gif = match &a.gif {
+        Some(p) => {
+            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                fs::create_dir_all(dir)
+                    .with_context(|| format!("cannot create {}", dir.display()))?;
+            }
+            Some(
+                GifWriter::create(p, width, height, (100 / a.fps).max(1))
+                    .with_context(|| format!("cannot create {}", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    let voxels = dims.iter().product::<usize>();
+    let mut density = vec![0f32; voxels];
+    let mut atten = vec![0f32; voxels];
+    let mut rgb = vec![0u8; width * height * 3];
+    let mut scratch = RenderScratch::new();
+    let (mut t_play, mut t_render, mut t_write) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+    let mut crossfades = 0u64;
+    for _ in 0..a.frames {
+        let t = Instant::now();
+        let f = player.next_frame()?;
+        crossfades += f.spec.is_crossfade() as u64;
+        let l = f.spec.frame;
+        f.density_f32(&mut density)?;
+        if a.lighting == LightingArg::Precomputed {
+            f.attenuation_f32(&mut atten)?;
+        }
+        t_play += t.elapsed();
+        let t = Instant::now();
+        let lighting = match a.lighting {
+            LightingArg::Precomputed => Lighting::Precomputed(&atten),
+            LightingArg::Raymarch => Lighting::Raymarch { step: a.step },
+        };
+        let volume = Volume {
+            density: &density,
+            dims,
+            voxel_size: meta.voxel_size,
+        };
+        scratch
+            .render(volume, &camera, lighting, &settings, &mut rgb)
+            .with_context(|| format!("cannot render frame {l}"))?;
+        t_render += t.elapsed();
+        let t = Instant::now();
+        if !a.no_png {
+            let p = a.out.join(format!("frame_{l:06}.png"));
+            write_png(&p, width, height, &rgb)
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
+        if let Some(g) = &mut gif {
+            g.add_frame(&rgb).context("cannot write the GIF")?;
+        }
+        t_write += t.elapsed();
+    }
+    if let Some(g) = gif {
+        g.finish().context("cannot finish the GIF")?;
+    }
+    let n = a.frames.max(1) as f64;
+    let ms = |d: Duration| d.as_secs_f64() * 1e3 / n;
+    eprintln!(
+        "cloudloop-play: rendered {} frames {width}x{height} ({crossfades} crossfades), lighting {:?}",
+        a.frames, a.lighting
+    );
+    eprintln!(
+        "  play (decode + blend + dequantize) {:8.2} ms/frame\n  render                             {:8.2} ms/frame\n  png/gif encode                     {:8.2} ms/frame",
+        ms(t_play),
+        ms(t_render),
+        ms(t_write)
+    );
+    if !a.no_png {
+        eprintln!("  frames in {}", a.out.display());
+    }
+    if let Some(p) = &a.gif {
+        eprintln!("  animation {}", p.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
