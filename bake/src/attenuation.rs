@@ -362,7 +362,12 @@ fn unit_sun(what: &str, sun: [f32; 3]) -> [f64; 3] {
 }
 
 /// Ray lattice refinement of [`optical_depth`]: rays per voxel length along each in-slice axis.
-pub const REFINE: usize = 2;
+///
+/// 4, not 2: on the real Mantaflow samples (sharp, textured density) 2 rays per voxel gave
+/// max |ΔL| = 0.040 and 3 gave 0.027 against the brute-force march (test
+/// `bake/tests/attenuation_samples.rs`); 4 gives 0.017, inside the 0.02 requirement, at about
+/// 4× the cost of 2.
+pub const REFINE: usize = 4;
 /// Zero border of the padded slice buffer (taps reach up to 3 voxels beyond the grid).
 const PAD: usize = 3;
 /// Slices gathered and scattered together when the dominant axis is x (strided slices).
