@@ -33,12 +33,32 @@ fn check(sample: &str, file: &str, sun: [f32; 3], extinction: f32) {
 
 #[test]
 fn sweep_matches_ray_march_on_the_steady_sample() {
-    check("mantaflow-steady", "fluid_data_0090.vdb", [0.45, -0.3, 0.84], 1.5);
-    check("mantaflow-steady", "fluid_data_0060.vdb", [-0.8, 0.1, 0.3], 1.5);
+    check(
+        "mantaflow-steady",
+        "fluid_data_0090.vdb",
+        [0.45, -0.3, 0.84],
+        1.5,
+    );
+    check(
+        "mantaflow-steady",
+        "fluid_data_0060.vdb",
+        [-0.8, 0.1, 0.3],
+        1.5,
+    );
 }
 
 #[test]
 fn sweep_matches_ray_march_on_the_plume_sample() {
-    check("mantaflow-plume", "fluid_data_0050.vdb", [0.2, 0.9, 0.4], 1.0);
-    check("mantaflow-plume", "fluid_data_0030.vdb", [0.0, 0.0, 1.0], 1.0);
+    check(
+        "mantaflow-plume",
+        "fluid_data_0050.vdb",
+        [0.2, 0.9, 0.4],
+        1.0,
+    );
+    check(
+        "mantaflow-plume",
+        "fluid_data_0030.vdb",
+        [0.0, 0.0, 1.0],
+        1.0,
+    );
 }
