@@ -200,18 +200,9 @@ pub fn bake(
     if m == 0 {
         return Err(BakeError::Options("--interval must be at least 1".into()));
     }
-    // Fail on an unusable output folder before any work.
-    let out_dir = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if !out_dir.is_dir() {
-        return Err(BakeError::Options(format!(
-            "{}: output folder {} does not exist",
-            out.display(),
-            out_dir.display()
-        )));
-    }
+    // Fail on an unusable output (missing or non-folder parent, a folder as the output, a
+    // folder that refuses new files) before any work.
+    PackageWriter::check_target(out)?;
     let mut stages = Vec::new();
     let mut timed = |stage: Stage, t: Instant| {
         let s = t.elapsed().as_secs_f64();
@@ -227,7 +218,7 @@ pub fn bake(
     obs.stage_start(Stage::Ingest, inputs.len() as u64);
     let iopts = IngestOptions {
         grid: opts.grid.clone(),
-        raw: opts.raw.clone(),
+        raw: opts.raw,
         clamp: opts.clamp,
         min_frames: 2 * m + 2,
     };

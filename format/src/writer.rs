@@ -5,7 +5,8 @@
 //! temporary name in the target folder, fsynced and renamed over the target by
 //! [`PackageWriter::finish`]; dropping an unfinished writer removes the temporary file, so a
 //! failed or interrupted bake never leaves a partial package under the output name and never
-//! touches a previous package there.
+//! touches a previous package there. A writer killed outright (SIGKILL) cannot clean up: its
+//! temporary file stays until the next [`PackageWriter::create`] for the same target removes it.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Seek, SeekFrom, Write};
@@ -60,6 +61,117 @@ pub fn encode_chunk(raw: &[u8], codec: Codec, level: i32) -> std::io::Result<Enc
     })
 }
 
+/// The temporary name a writer of process `pid` uses for the package file `name`.
+fn temp_name(name: &str, pid: u32) -> String {
+    format!(".{name}.tmp-{pid}")
+}
+
+/// Whether process `pid` may still be running. `false` only when the system says for sure that
+/// it is not: on Linux, when `/proc` is mounted and has no entry for it. Elsewhere, always `true`.
+fn may_be_running(pid: u32) -> bool {
+    if cfg!(target_os = "linux") && Path::new("/proc/self").exists() {
+        Path::new("/proc").join(pid.to_string()).exists()
+    } else {
+        true
+    }
+}
+
+/// Remove the temporary files that writers of `name` left in `dir` when they were killed
+/// (SIGKILL, power loss: no destructor ran). A temporary file is only removed when its process is
+/// known to be gone, so a bake still running into the same target is never disturbed. Best
+/// effort: failures are ignored (the new bake does not depend on them). Returns what it removed.
+pub(crate) fn remove_stale_temps(dir: &Path, name: &str) -> Vec<PathBuf> {
+    let prefix = format!(".{name}.tmp-");
+    let own = std::process::id();
+    let mut removed = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return removed;
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let Some(pid) = file_name
+            .to_str()
+            .and_then(|n| n.strip_prefix(&prefix))
+            .filter(|p| !p.is_empty() && p.bytes().all(|c| c.is_ascii_digit()))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let is_file = entry.file_type().map(|t| t.is_file()).unwrap_or(false);
+        if pid == own || !is_file || may_be_running(pid) {
+            continue;
+        }
+        let path = entry.path();
+        if std::fs::remove_file(&path).is_ok() {
+            removed.push(path);
+        }
+    }
+    removed
+}
+
+/// Where a package will be written: its folder, its file name and the writer's temporary file.
+struct Target {
+    dir: PathBuf,
+    name: String,
+    tmp_path: PathBuf,
+}
+
+impl Target {
+    /// Check the output path: it has a file name, is not a folder, and its folder exists.
+    fn resolve(final_path: &Path) -> Result<Target> {
+        let invalid = |reason: String| Error::Invalid {
+            path: final_path.to_path_buf(),
+            reason,
+        };
+        let name = final_path
+            .file_name()
+            .ok_or_else(|| invalid("output path has no file name".into()))?
+            .to_string_lossy()
+            .into_owned();
+        let dir = match final_path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        if !dir.exists() {
+            return Err(Error::Io {
+                path: final_path.to_path_buf(),
+                action: "output folder does not exist",
+                source: std::io::Error::from(std::io::ErrorKind::NotFound),
+            });
+        }
+        if !dir.is_dir() {
+            return Err(invalid(format!(
+                "the output folder {} is not a folder",
+                dir.display()
+            )));
+        }
+        if final_path.is_dir() {
+            return Err(invalid(
+                "is a folder: give the package's file name, e.g. out/clouds.cloudloop".into(),
+            ));
+        }
+        let tmp_path = dir.join(temp_name(&name, std::process::id()));
+        Ok(Target {
+            dir,
+            name,
+            tmp_path,
+        })
+    }
+
+    fn create_temp(&self) -> Result<File> {
+        OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&self.tmp_path)
+            .map_err(|source| Error::Io {
+                path: self.tmp_path.clone(),
+                action: "cannot create temporary output file",
+                source,
+            })
+    }
+}
+
 /// Streaming writer. See the module docs for the atomicity guarantee.
 #[derive(Debug)]
 pub struct PackageWriter {
@@ -79,7 +191,8 @@ const ZEROS: [u8; ALIGN as usize] = [0u8; ALIGN as usize];
 
 impl PackageWriter {
     /// Start a package at `path` with the given metadata (validated now, so a bad parameter fails
-    /// before any work). Writes to `.<name>.tmp-<pid>` beside `path`.
+    /// before any work). Writes to `.<name>.tmp-<pid>` beside `path`. Temporary files of the same
+    /// target left by writers that were killed (their process is gone) are removed first.
     pub fn create(path: impl AsRef<Path>, meta: &Metadata) -> Result<PackageWriter> {
         let final_path = path.as_ref().to_path_buf();
         validate::metadata(&final_path, meta)?;
@@ -87,36 +200,10 @@ impl PackageWriter {
             path: final_path.clone(),
             reason: format!("cannot encode metadata: {e}"),
         })?;
-        let name = final_path
-            .file_name()
-            .ok_or_else(|| Error::Invalid {
-                path: final_path.clone(),
-                reason: "output path has no file name".into(),
-            })?
-            .to_string_lossy()
-            .into_owned();
-        let dir = match final_path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        if !dir.is_dir() {
-            return Err(Error::Io {
-                path: final_path.clone(),
-                action: "output folder does not exist",
-                source: std::io::Error::from(std::io::ErrorKind::NotFound),
-            });
-        }
-        let tmp_path = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-        let file = OpenOptions::new()
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&tmp_path)
-            .map_err(|source| Error::Io {
-                path: tmp_path.clone(),
-                action: "cannot create temporary output file",
-                source,
-            })?;
+        let target = Target::resolve(&final_path)?;
+        remove_stale_temps(&target.dir, &target.name);
+        let file = target.create_temp()?;
+        let tmp_path = target.tmp_path;
         let mut w = PackageWriter {
             final_path,
             tmp_path,
@@ -133,6 +220,20 @@ impl PackageWriter {
         w.write_covered(&[0u8; HEADER_LEN])?;
         w.pad_to(ALIGN)?;
         Ok(w)
+    }
+
+    /// Check, leaving nothing behind, that a package can be written at `path`: it has a file
+    /// name, is not a folder, its folder exists and a file can be created in it (the writer's
+    /// temporary file is created and removed again). The bake calls this before its work, so
+    /// an unusable output fails at once instead of after the whole bake.
+    pub fn check_target(path: impl AsRef<Path>) -> Result<()> {
+        let target = Target::resolve(path.as_ref())?;
+        drop(target.create_temp()?);
+        std::fs::remove_file(&target.tmp_path).map_err(|source| Error::Io {
+            path: target.tmp_path.clone(),
+            action: "cannot remove temporary output file",
+            source,
+        })
     }
 
     /// The path the package will have once finished.
@@ -389,6 +490,92 @@ impl Drop for PackageWriter {
         if !self.tmp_path.as_os_str().is_empty() {
             drop(self.out.take());
             let _ = std::fs::remove_file(&self.tmp_path);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{write_test_package, TestSpec};
+
+    /// The pid of a process that has exited (and been reaped).
+    fn dead_pid() -> u32 {
+        let mut child = std::process::Command::new("true")
+            .spawn()
+            .expect("spawn true");
+        let pid = child.id();
+        child.wait().expect("wait");
+        pid
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn create_removes_temp_files_of_dead_writers_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("a.cloudloop");
+        let (dead, dead2) = (dead_pid(), dead_pid());
+        for pid in [dead, dead2] {
+            assert!(!may_be_running(pid), "pid {pid} was reused already");
+        }
+        let parent = std::os::unix::process::parent_id();
+        let own = std::process::id();
+        let stale = dir.path().join(temp_name("a.cloudloop", dead));
+        let live = dir.path().join(temp_name("a.cloudloop", parent));
+        let other_target = dir.path().join(temp_name("b.cloudloop", dead));
+        let not_a_pid = dir.path().join(".a.cloudloop.tmp-12x");
+        let folder = dir.path().join(temp_name("a.cloudloop", dead2));
+        for p in [&stale, &live, &other_target, &not_a_pid] {
+            std::fs::write(p, b"partial").unwrap();
+        }
+        std::fs::create_dir(&folder).unwrap();
+
+        write_test_package(&target, &TestSpec::default()).unwrap();
+
+        assert!(!stale.exists(), "stale temp of a dead writer is removed");
+        assert!(live.exists(), "temp of a running process is kept");
+        assert!(other_target.exists(), "temps of other targets are kept");
+        assert!(
+            not_a_pid.exists(),
+            "names that are not a writer's temp are kept"
+        );
+        assert!(folder.is_dir(), "only regular files are removed");
+        assert!(!dir.path().join(temp_name("a.cloudloop", own)).exists());
+        crate::Package::open(&target).unwrap();
+        // Nothing else was touched.
+        let mut names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        let mut want = vec![
+            "a.cloudloop".to_string(),
+            temp_name("a.cloudloop", parent),
+            temp_name("b.cloudloop", dead),
+            ".a.cloudloop.tmp-12x".to_string(),
+            temp_name("a.cloudloop", dead2),
+        ];
+        want.sort();
+        assert_eq!(names, want);
+    }
+
+    #[test]
+    fn remove_stale_temps_reports_what_it_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(remove_stale_temps(dir.path(), "x").is_empty());
+        assert!(remove_stale_temps(&dir.path().join("missing"), "x").is_empty());
+        let own = dir.path().join(temp_name("x", std::process::id()));
+        std::fs::write(&own, b"mine").unwrap();
+        assert!(remove_stale_temps(dir.path(), "x").is_empty());
+        assert!(
+            own.exists(),
+            "the calling process's own temp name is never removed"
+        );
+        #[cfg(target_os = "linux")]
+        {
+            let stale = dir.path().join(temp_name("x", dead_pid()));
+            std::fs::write(&stale, b"old").unwrap();
+            assert_eq!(remove_stale_temps(dir.path(), "x"), vec![stale]);
         }
     }
 }
