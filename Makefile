@@ -29,9 +29,11 @@ demo: build
 	@echo "demo: package $(OUT)/steady.cloudloop, frames $(OUT)/frames/, animation $(OUT)/cloud.gif"
 
 bench:
+	$(CARGO) build --release --workspace --bins
 	$(CARGO) run --release -p cloudloop-bench -- --full
 
 bench-quick:
+	$(CARGO) build --release --workspace --bins
 	$(CARGO) run --release -p cloudloop-bench -- --quick
 
 fmt:

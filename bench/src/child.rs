@@ -64,7 +64,11 @@ pub fn run_measured(cmd: &mut Command) -> anyhow::Result<ChildRun> {
             let path = format!("/proc/{pid}/status");
             let mut peak: Option<u64> = None;
             while !stop.load(Ordering::Relaxed) {
-                match std::fs::read_to_string(&path).ok().as_deref().and_then(vm_hwm) {
+                match std::fs::read_to_string(&path)
+                    .ok()
+                    .as_deref()
+                    .and_then(vm_hwm)
+                {
                     Some(v) => peak = Some(peak.map_or(v, |p| p.max(v))),
                     None => break, // exited (a zombie has no VmHWM) or no /proc
                 }
@@ -88,7 +92,9 @@ pub fn run_measured(cmd: &mut Command) -> anyhow::Result<ChildRun> {
     // Stop polling before the child is reaped (its pid could be reused afterwards).
     stop.store(true, Ordering::Relaxed);
     let max_rss = poller.join().unwrap_or(None);
-    let status = child.wait().with_context(|| format!("waiting for {shown}"))?;
+    let status = child
+        .wait()
+        .with_context(|| format!("waiting for {shown}"))?;
     read.with_context(|| format!("reading the output of {shown}"))?;
     let wall = t.elapsed().as_secs_f64();
     let stderr = err_thread.join().unwrap_or_default();
@@ -142,7 +148,11 @@ pub fn bake(
     extra: &[String],
 ) -> anyhow::Result<BakeRun> {
     let mut cmd = Command::new(bake_bin);
-    cmd.args(inputs).arg("-o").arg(out).arg("--json").args(extra);
+    cmd.args(inputs)
+        .arg("-o")
+        .arg(out)
+        .arg("--json")
+        .args(extra);
     let run = run_measured(&mut cmd)?;
     if !run.success {
         bail!(
@@ -153,8 +163,12 @@ pub fn bake(
             run.stderr.trim()
         );
     }
-    let v: serde_json::Value = serde_json::from_str(&run.stdout)
-        .with_context(|| format!("parsing the --json summary of the bake of {}", out.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&run.stdout).with_context(|| {
+        format!(
+            "parsing the --json summary of the bake of {}",
+            out.display()
+        )
+    })?;
     let num = |k: &str| v.get(k).and_then(|x| x.as_f64());
     let need = |k: &str| num(k).with_context(|| format!("bake summary lacks {k:?}"));
     let stages = v
@@ -204,4 +218,31 @@ pub fn raw_args(dims: [usize; 3]) -> Vec<String> {
         "--raw-type".into(),
         "f32".into(),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vm_hwm_reads_kib_as_bytes() {
+        let status = "Name:\tcat\nVmPeak:\t  9000 kB\nVmHWM:\t    1234 kB\nVmRSS:\t 1000 kB\n";
+        assert_eq!(vm_hwm(status), Some(1234 * 1024));
+        assert_eq!(vm_hwm("Name:\tzombie\nState:\tZ\n"), None);
+    }
+
+    #[test]
+    fn a_child_that_touches_memory_reports_at_least_that_much() {
+        // `sh` itself is small; this only checks the plumbing: status, output and a peak.
+        let run =
+            run_measured(Command::new("sh").args(["-c", "echo out; echo err >&2; sleep 0.05"]))
+                .expect("sh runs");
+        assert!(run.success, "{}", run.exit);
+        assert_eq!(run.stdout.trim(), "out");
+        assert_eq!(run.stderr.trim(), "err");
+        let rss = run.max_rss.expect("polled at least once during 50 ms");
+        assert!(rss > 100 * 1024 && rss < 1 << 30, "{rss}");
+        let fail = run_measured(Command::new("sh").args(["-c", "exit 3"])).expect("sh runs");
+        assert!(!fail.success);
+    }
 }

@@ -355,3 +355,43 @@ pub fn measure_bandwidth(bytes: usize) -> Bandwidth {
         read_all: gb / rp,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stream_sum_matches_a_plain_sum() {
+        for n in [0usize, 1, 15, 16, 17, 1000] {
+            let v: Vec<f32> = (0..n).map(|i| (i % 7) as f32).collect();
+            let want: f32 = v.iter().sum();
+            assert_eq!(stream_sum(&v), want, "n = {n}");
+        }
+    }
+
+    #[test]
+    fn peak_kernels_run_and_count_flops() {
+        // Every kernel the CPU can run gives the same fixed point c = a / (1 - m) ≈ 0.1 per lane.
+        for k in [
+            PeakKernel::compiled(),
+            PeakKernel::best_available(),
+            PeakKernel::Portable,
+        ] {
+            let v = k.run(200_000);
+            assert!(v.is_finite() && v > 0.0, "{k:?}: {v}");
+        }
+        assert_eq!(
+            PeakKernel::MulAdd128.flops_per_iter(),
+            (CHAINS * 4 * 2) as f64
+        );
+        assert_eq!(PeakKernel::Fma256.flops_per_iter(), (CHAINS * 8 * 2) as f64);
+    }
+
+    #[test]
+    fn par_copy_copies() {
+        let src: Vec<u8> = (0..3_000_001u32).map(|i| (i * 7) as u8).collect();
+        let mut dst = vec![0u8; src.len()];
+        par_copy(&mut dst, &src);
+        assert_eq!(dst, src);
+    }
+}

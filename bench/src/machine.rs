@@ -63,11 +63,10 @@ impl Machine {
             .and_then(|l| l.split_whitespace().nth(1))
             .and_then(|v| v.parse().ok())
             .unwrap_or(0.0);
-        let threads_per_core = std::fs::read_to_string(
-            "/sys/devices/system/cpu/cpu0/topology/thread_siblings_list",
-        )
-        .map(|s| siblings(s.trim()))
-        .unwrap_or(1);
+        let threads_per_core =
+            std::fs::read_to_string("/sys/devices/system/cpu/cpu0/topology/thread_siblings_list")
+                .map(|s| siblings(s.trim()))
+                .unwrap_or(1);
         Machine {
             family_model: format!(
                 "family {} model {}",
@@ -156,4 +155,18 @@ fn siblings(list: &str) -> usize {
         })
         .sum::<usize>()
         .max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::siblings;
+
+    #[test]
+    fn cpu_lists_are_counted() {
+        assert_eq!(siblings("0"), 1);
+        assert_eq!(siblings("0-1"), 2);
+        assert_eq!(siblings("0-1,4"), 3);
+        assert_eq!(siblings("0,8"), 2);
+        assert_eq!(siblings(""), 1);
+    }
 }

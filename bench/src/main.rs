@@ -10,6 +10,7 @@
 mod child;
 mod limits;
 mod machine;
+mod render;
 mod report;
 mod stages;
 mod synthetic;
@@ -149,18 +150,23 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     ctx.attenuation(&mut r);
     ctx.write_workload(&mut r)?;
     ctx.bake(&mut r)?;
-    match samples_dir() {
-        Some(dir) => ctx.bake_samples(&mut r, &dir)?,
+    let samples = samples_dir();
+    match &samples {
+        Some(dir) => ctx.bake_samples(&mut r, dir)?,
         None => r.note("samples/ not found: the shipped-sample rows are skipped"),
     }
     ctx.player(&mut r)?;
     ctx.blend(&mut r)?;
+    ctx.render(&mut r, samples.as_deref())?;
     ctx.scaling(&mut r)?;
 
     r.summary();
     r.section("end");
     r.row("load average at end (1/5/15 min)", machine::loadavg());
-    r.row("bench wall time", report::secs(t_all.elapsed().as_secs_f64()));
+    r.row(
+        "bench wall time",
+        report::secs(t_all.elapsed().as_secs_f64()),
+    );
     if r.goals.is_empty() {
         bail!("no goal was evaluated");
     }

@@ -14,7 +14,7 @@ use cloudloop_player::{BlendMode, Player, PlayerOptions};
 use crate::child::{self, BakeRun};
 use crate::limits::{self, best_of, best_of_pair, time, Bandwidth, Peak, PeakKernel};
 use crate::report::{mib, secs, Report};
-use crate::synthetic::{self, Synthetic};
+use crate::synthetic;
 use crate::Config;
 
 const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
@@ -90,7 +90,10 @@ pub struct Ctx {
     bins: Bins,
     tmp: PathBuf,
     lim: Limits,
-    syn: Synthetic,
+    /// Synthetic sequences already on disk: (side, paths).
+    seqs: Vec<(usize, Vec<PathBuf>)>,
+    /// Frame 5 of other sides' sequences, for the attenuation section.
+    extra_frames: Vec<(usize, Vec<f32>)>,
     /// The workload in memory (dropped once written to disk).
     frames: Vec<Vec<f32>>,
     workload: Vec<PathBuf>,
@@ -104,7 +107,8 @@ pub struct Ctx {
 impl Ctx {
     pub fn new(cfg: &Config, bins: Bins, tmp: PathBuf, lim: Limits) -> Ctx {
         Ctx {
-            syn: Synthetic::new([cfg.side; 3], 1),
+            seqs: Vec::new(),
+            extra_frames: Vec::new(),
             cfg: cfg.clone(),
             bins,
             tmp,
@@ -128,7 +132,9 @@ impl Ctx {
 
     pub fn workload(&mut self, r: &mut Report) -> anyhow::Result<()> {
         r.section("workload");
-        let (t, frames) = time(|| self.syn.frames(self.cfg.frames));
+        let (n, side) = (self.cfg.frames, self.cfg.side);
+        let (t, frames) = time(|| synthetic::frames(side, n));
+        let frames = frames?;
         let n_vox = (frames.len() * self.voxels()) as f64;
         let nonzero = frames
             .iter()
@@ -139,26 +145,49 @@ impl Ctx {
             .flat_map(|f| f.iter())
             .fold(0f32, |a, &b| a.max(b));
         r.row(
-            "synthetic sequence (bench's own generator)",
+            "synthetic sequence",
             format!(
-                "{} frames x {}^3, {} as f32, generated in {}",
-                self.cfg.frames,
-                self.cfg.side,
+                "{n} frames x {side}^3, {} as f32, simulated in {}",
                 mib(n_vox * 4.0),
                 secs(t)
             ),
         );
         r.row(
+            "  solver",
+            synthetic::describe(&synthetic::options(side, n)),
+        );
+        r.row(
             "  content",
             format!(
-                "{} Gaussian blobs orbiting with period {} frames + 1 drifting, moving sinusoidal modulation; \
-                 {:.0}% voxels non-zero, max density {max:.2}",
-                8 - 1,
-                synthetic::PERIOD,
+                "{:.0}% of voxels non-zero, max density {max:.2}",
                 100.0 * nonzero / n_vox
             ),
         );
         self.frames = frames;
+        // The other cube side the attenuation is compared on, simulated once to disk: the
+        // scaling sweep reuses it.
+        let cfg = self.cfg.clone();
+        for &s in &cfg.march_sides {
+            if s == side {
+                continue;
+            }
+            let want = if s == cfg.scale_side {
+                cfg.scale_counts.iter().copied().max().unwrap_or(6).max(6)
+            } else {
+                6
+            };
+            let dir = self.tmp.join(format!("seq-{s}"));
+            let (t, res) = time(|| synthetic::write_sequence(&dir, s, want, 5));
+            let (paths, kept) = res?;
+            r.row(
+                &format!("  {s}^3 sequence (attenuation, scaling)"),
+                format!("{want} frames simulated to .raw files in {}", secs(t)),
+            );
+            if let Some(f) = kept {
+                self.extra_frames.push((s, f));
+            }
+            self.seqs.push((s, paths));
+        }
         Ok(())
     }
 
@@ -205,12 +234,21 @@ impl Ctx {
             format!("{max_rel:.2e}"),
         );
         let x = tn / tf;
-        r.goal("speed-up over naive", format!("{x:.1}x"), ">= 10x", x >= 10.0);
+        r.goal(
+            "speed-up over naive",
+            format!("{x:.1}x"),
+            ">= 10x",
+            x >= 10.0,
+        );
         let pc = self.lim.peak_compiled;
         let pct = 100.0 * gf / pc.all;
         r.goal(
             "share of the compiled-ISA peak, all threads",
-            format!("{pct:.0}% of {:.1} GFLOP/s ({})", pc.all, pc.kernel.describe()),
+            format!(
+                "{pct:.0}% of {:.1} GFLOP/s ({})",
+                pc.all,
+                pc.kernel.describe()
+            ),
             ">= 30%",
             pct >= 30.0,
         );
@@ -259,8 +297,16 @@ impl Ctx {
             ));
             let frame = if side == self.cfg.side && self.frames.len() > 5 {
                 self.frames[5].clone()
+            } else if let Some((_, f)) = self.extra_frames.iter().find(|(s, _)| *s == side) {
+                f.clone()
             } else {
-                Synthetic::new(dims, 1).frame(5)
+                match synthetic::frames(side, 6) {
+                    Ok(mut f) => f.swap_remove(5),
+                    Err(e) => {
+                        r.row("frame", format!("could not simulate: {e:#}"));
+                        continue;
+                    }
+                }
             };
             let mut tau = vec![0f32; nv];
             let mut l = vec![0f32; nv];
@@ -271,9 +317,8 @@ impl Ctx {
                 attenuation::attenuation(black_box(&frame), dims, sun, k, &mut l)
             });
             let mut tau_m = vec![0f32; nv];
-            let (t_m, ()) = time(|| {
-                attenuation::optical_depth_raymarch(&frame, dims, sun, k, 0.5, &mut tau_m)
-            });
+            let (t_m, ()) =
+                time(|| attenuation::optical_depth_raymarch(&frame, dims, sun, k, 0.5, &mut tau_m));
             let (mut max_dl, mut sum_dl) = (0f64, 0f64);
             for (&a, &b) in tau.iter().zip(&tau_m) {
                 let d = ((-a).exp() - (-b).exp()).abs() as f64;
@@ -295,10 +340,7 @@ impl Ctx {
                 "optical_depth_raymarch, step 0.5 (every voxel)",
                 format!("{:>9}  {:.1} ns/voxel (one run)", secs(t_m), ns(t_m)),
             );
-            r.row(
-                "speed-up over the ray march",
-                format!("{:.0}x", t_m / t_od),
-            );
+            r.row("speed-up over the ray march", format!("{:.0}x", t_m / t_od));
             r.row(
                 "|L_sweep - L_march|, L = exp(-tau)",
                 format!("max {max_dl:.4}, mean {:.2e}", sum_dl / nv as f64),
@@ -412,10 +454,7 @@ impl Ctx {
                 );
             }
         }
-        r.row(
-            "cloudloop-play verify (both packages)",
-            "intact".to_string(),
-        );
+        r.row("cloudloop-play verify (both packages)", "intact");
         self.pkg_zstd = Some(zstd);
         self.pkg_raw = Some(raw);
         Ok(())
@@ -429,12 +468,7 @@ impl Ctx {
                 continue;
             }
             let out = self.tmp.join(format!("{name}.cloudloop"));
-            let b = child::bake(
-                &self.bins.bake,
-                &[input.clone()],
-                &out,
-                &[],
-            )?;
+            let b = child::bake(&self.bins.bake, std::slice::from_ref(&input), &out, &[])?;
             self.bake_row(
                 r,
                 &format!(
@@ -465,7 +499,10 @@ impl Ctx {
         let (cs, cp) = limits::memcpy_seconds(plane_bytes, Duration::from_millis(300));
         let mc = cs.min(cp);
         r.row(
-            &format!("memcpy of one frame's two channels ({})", mib(plane_bytes as f64)),
+            &format!(
+                "memcpy of one frame's two channels ({})",
+                mib(plane_bytes as f64)
+            ),
             format!(
                 "{:>9} = {:.0} frames/s (1 thread {}, all threads {})",
                 secs(mc),
@@ -480,7 +517,10 @@ impl Ctx {
             ..PlayerOptions::default()
         };
         let st = play(&raw, base, secs_play)?;
-        for (kind, n, t) in [("plain", st.plain_n, st.plain_s), ("crossfade", st.cf_n, st.cf_s)] {
+        for (kind, n, t) in [
+            ("plain", st.plain_n, st.plain_s),
+            ("crossfade", st.cf_n, st.cf_s),
+        ] {
             let per = t / n.max(1) as f64;
             let x = per / mc;
             r.goal(
@@ -523,7 +563,10 @@ impl Ctx {
             ),
         );
         let st = play(&zstd, base, secs_play)?;
-        for (kind, n, t) in [("plain", st.plain_n, st.plain_s), ("crossfade", st.cf_n, st.cf_s)] {
+        for (kind, n, t) in [
+            ("plain", st.plain_n, st.plain_s),
+            ("crossfade", st.cf_n, st.cf_s),
+        ] {
             let per = t / n.max(1) as f64;
             r.goal(
                 &format!("zstd package, {kind} frames, {side}^3"),
@@ -534,7 +577,14 @@ impl Ctx {
                     secs(per),
                     per / mc
                 ),
-                &format!(">= 200 fps{}", if side == 128 { "" } else { " (stated for 128^3)" }),
+                &format!(
+                    ">= 200 fps{}",
+                    if side == 128 {
+                        ""
+                    } else {
+                        " (stated for 128^3)"
+                    }
+                ),
                 n > 0 && 1.0 / per >= 200.0,
             );
         }
@@ -572,15 +622,41 @@ impl Ctx {
         Ok(())
     }
 
+    pub fn render(&mut self, r: &mut Report, samples: Option<&Path>) -> anyhow::Result<()> {
+        let zstd = self.pkg_zstd.clone().context("workload package missing")?;
+        r.section(&format!(
+            "render: 256x256, precomputed attenuation vs light march per sample ({} threads)",
+            rayon::current_num_threads()
+        ));
+        crate::render::workload(r, &zstd, self.cfg.full)?;
+        r.section("render: the same VDB frame through our renderer and OpenVDB's vdb_render");
+        match samples {
+            Some(dir) => crate::render::vdb(r, dir, &self.tmp)?,
+            None => r.row("vdb_render comparison", "skipped: samples/ not found"),
+        }
+        Ok(())
+    }
+
     pub fn scaling(&mut self, r: &mut Report) -> anyhow::Result<()> {
         let cfg = self.cfg.clone();
         r.section("how cost grows: bake stages (seconds) vs frames n and grid N (zstd, defaults)");
-        r.note(&format!(
+        r.note(format!(
             "{:>5} {:>5} {:>8} {:>9} {:>11} {:>10} {:>7} {:>8} {:>6} {:>10} {:>6}",
-            "n", "grid", "ingest", "distances", "transitions", "att+encode", "write", "total", "D %", "max RSS", "/input"
+            "n",
+            "grid",
+            "ingest",
+            "distances",
+            "transitions",
+            "att+encode",
+            "write",
+            "total",
+            "D %",
+            "max RSS",
+            "/input"
         ));
         // Sequences on disk, reused where possible: side -> paths.
         let mut seqs: Vec<(usize, Vec<PathBuf>)> = vec![(cfg.side, self.workload.clone())];
+        seqs.extend(self.seqs.iter().cloned());
         let mut paths_for = |side: usize, n: usize, tmp: &Path| -> anyhow::Result<Vec<PathBuf>> {
             if let Some((_, p)) = seqs.iter().find(|(s, p)| *s == side && p.len() >= n) {
                 return Ok(p[..n].to_vec());
@@ -591,7 +667,7 @@ impl Ctx {
             } else {
                 n
             });
-            let p = synthetic::write_sequence(&dir, &Synthetic::new([side; 3], 1), want)?;
+            let (p, _) = synthetic::write_sequence(&dir, side, want, usize::MAX)?;
             seqs.push((side, p.clone()));
             Ok(p[..n].to_vec())
         };
@@ -606,10 +682,7 @@ impl Ctx {
         runs.dedup();
         let mut done: Vec<((usize, usize), BakeRun)> = Vec::new();
         for (n, side) in runs {
-            if let Some((_, b)) = done.iter().find(|(k, _)| *k == (n, side)) {
-                if n == cfg.scale_frames {
-                    by_side.push((side, b.clone()));
-                }
+            if done.iter().any(|(k, _)| *k == (n, side)) {
                 continue;
             }
             let inputs = paths_for(side, n, &self.tmp)?;
@@ -617,7 +690,7 @@ impl Ctx {
             let b = child::bake(&self.bins.bake, &inputs, &out, &child::raw_args([side; 3]))?;
             let _ = std::fs::remove_file(&out);
             let rss = b.max_rss.unwrap_or(0) as f64;
-            r.note(&format!(
+            r.note(format!(
                 "{:>5} {:>4}³ {:>8.3} {:>9.3} {:>11.3} {:>10.3} {:>7.3} {:>8.3} {:>5.0}% {:>10} {:>5.2}x",
                 n,
                 side,
@@ -657,8 +730,8 @@ struct PlayStats {
 /// Play `pkg` for about `seconds` (after touching every mapped page and a warm-up), timing every
 /// `next_frame` call and splitting plain from crossfade frames by `FrameView.spec.b`.
 fn play(pkg: &Path, opts: PlayerOptions, seconds: f64) -> anyhow::Result<PlayStats> {
-    let mut p = Player::open_with(pkg, opts)
-        .with_context(|| format!("opening {}", pkg.display()))?;
+    let mut p =
+        Player::open_with(pkg, opts).with_context(|| format!("opening {}", pkg.display()))?;
     // Fault the map in: every page of every plane (the package is in the page cache already,
     // it was just written).
     let mut touched = 0u64;
@@ -735,7 +808,8 @@ fn blend_accuracy(r: &mut Report, pkg: &Path) -> anyhow::Result<()> {
             }
         }
     }
-    let (mut lin_exa, mut exa_true, mut lin_true) = (Err::default(), Err::default(), Err::default());
+    let (mut lin_exa, mut exa_true, mut lin_true) =
+        (Err::default(), Err::default(), Err::default());
     let (mut crossfades, mut voxels) = (0u64, 0u64);
     for _ in 0..2000 {
         let fl = lin.next_frame()?;
@@ -795,7 +869,11 @@ fn blend_speed(r: &mut Report, pkg: &Path) -> anyhow::Result<()> {
     let mut planes: Vec<(u32, Vec<u8>)> = Vec::new();
     for _ in 0..10_000 {
         let f = p.next_frame()?;
-        if f.spec.b.is_none() && planes.iter().all(|(a, _)| (*a as i64 - f.spec.a as i64).abs() > 3) {
+        if f.spec.b.is_none()
+            && planes
+                .iter()
+                .all(|(a, _)| (*a as i64 - f.spec.a as i64).abs() > 3)
+        {
             planes.push((f.spec.a, f.attenuation.to_vec()));
             if planes.len() == 2 {
                 break;
@@ -825,15 +903,23 @@ fn blend_speed(r: &mut Report, pkg: &Path) -> anyhow::Result<()> {
             *o = (l / s).round().clamp(0.0, 255.0) as u8;
         }
     });
-    let a16: Vec<u8> = a.iter().flat_map(|&q| (q as u16 * 257).to_le_bytes()).collect();
-    let b16: Vec<u8> = b.iter().flat_map(|&q| (q as u16 * 257).to_le_bytes()).collect();
+    let a16: Vec<u8> = a
+        .iter()
+        .flat_map(|&q| (q as u16 * 257).to_le_bytes())
+        .collect();
+    let b16: Vec<u8> = b
+        .iter()
+        .flat_map(|&q| (q as u16 * 257).to_le_bytes())
+        .collect();
     let info16 = ChannelInfo {
         kind: ChannelKind::Attenuation,
         bits: 16,
         scale: 1.0 / 65535.0,
     };
     let mut out16 = vec![0u8; 2 * nv];
-    let t_lin16 = best_of(5, mt, || blend::lerp_q16(w, black_box(&a16), &b16, &mut out16));
+    let t_lin16 = best_of(5, mt, || {
+        blend::lerp_q16(w, black_box(&a16), &b16, &mut out16)
+    });
     let t_ex16 = best_of(3, mt, || {
         blend::exact_q16(&info16, w, black_box(&a16), &b16, &mut out16)
     });
@@ -919,14 +1005,23 @@ fn scaling_analysis(
     );
     r.row(
         "D + transitions (O(n^2 N))",
-        format!("{:.3} ns per voxel per frame pair (from n = {n_max})", c * 1e9),
+        format!(
+            "{:.3} ns per voxel per frame pair (from n = {n_max})",
+            c * 1e9
+        ),
     );
     r.row(
         "D dominates the bake beyond",
         format!("n ≈ {n_cross:.0} frames (where c·n² = e·n, independent of N)"),
     );
-    if let Some(first) = by_n.iter().find(|(_, b)| b.stage("distances") > b.total_seconds / 2.0) {
-        r.row("  first measured n with D > 50% of the bake", format!("n = {}", first.0));
+    if let Some(first) = by_n
+        .iter()
+        .find(|(_, b)| b.stage("distances") > b.total_seconds / 2.0)
+    {
+        r.row(
+            "  first measured n with D > 50% of the bake",
+            format!("n = {}", first.0),
+        );
     }
     // Memory per frame.
     let pts: Vec<(f64, f64)> = by_n
@@ -977,5 +1072,24 @@ fn scaling_analysis(
             "attenuation+encode ns per voxel per frame",
             per_voxel.join(", "),
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fit_line;
+
+    #[test]
+    fn fit_line_recovers_a_line_and_averages_noise() {
+        let pts: Vec<(f64, f64)> = (0..5).map(|i| (i as f64, 3.0 + 2.0 * i as f64)).collect();
+        let (a, b) = fit_line(&pts);
+        assert!(
+            (a - 3.0).abs() < 1e-12 && (b - 2.0).abs() < 1e-12,
+            "{a} {b}"
+        );
+        // Symmetric ±1 noise around y = x leaves the fit on y = x.
+        let noisy = [(0.0, 1.0), (0.0, -1.0), (2.0, 3.0), (2.0, 1.0)];
+        let (a, b) = fit_line(&noisy);
+        assert!(a.abs() < 1e-12 && (b - 1.0).abs() < 1e-12, "{a} {b}");
     }
 }
