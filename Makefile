@@ -19,6 +19,12 @@ test:
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 	$(CARGO) build --workspace --bins
 	$(CARGO) test --workspace
+	$(MAKE) --no-print-directory fuzz-build
+
+# The fuzz target builds on stable; running it over the committed seeds is a smoke test.
+# Real fuzzing: RUSTC_BOOTSTRAP=1 cargo fuzz run package fuzz/corpus/package fuzz/corpus-seed
+fuzz-build:
+	$(CARGO) run --manifest-path fuzz/Cargo.toml --bin package -- fuzz/corpus-seed/*
 
 demo: build
 	@mkdir -p $(OUT)

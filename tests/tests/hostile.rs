@@ -414,11 +414,8 @@ fn folder_named_like_a_frame() {
 }
 
 /// A frame inside an input *folder* that cannot be read must not silently vanish from the
-/// sequence (the loop would skip a frame without telling). Today `expand_inputs` keeps only
-/// regular files from folders and globs, so a dangling symlink or a folder named like a frame
-/// is dropped without a word and the bake succeeds with 15 frames.
+/// sequence: a dangling symlink named like a frame is an error naming it.
 #[test]
-#[ignore = "ingest::expand_inputs silently skips unreadable frame entries in folders (reported to the lead)"]
 fn unreadable_frame_inside_a_folder_is_an_error() {
     let inputs = tempdir();
     let outs = tempdir();

@@ -1,8 +1,6 @@
 //! Hostile packages and faults for `cloudloop-play` (issue 7).
 //!
-//! NEEDS cloudloop-play: every test here is `#[ignore]`d until the player CLI (verify, stream) is
-//! merged; the lead removes the `ignore` attributes then. Contract assumed:
-//! `cloudloop-play verify PKG` exits 0 only when intact, else 1 listing the damaged places;
+//! Contract: `cloudloop-play verify PKG` exits 0 only when intact, else 1 listing the damaged places;
 //! `cloudloop-play stream PKG --frames N --seed S [--stdout]`.
 
 use std::path::{Path, PathBuf};
@@ -91,7 +89,6 @@ fn flip(path: &Path, at: u64) {
 }
 
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn verify_intact_package_exits_0() {
     let dir = tempdir();
     for codec in ["raw", "zstd"] {
@@ -103,7 +100,6 @@ fn verify_intact_package_exits_0() {
 }
 
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn verify_lists_every_damaged_place_and_exits_1() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
@@ -128,7 +124,6 @@ fn verify_lists_every_damaged_place_and_exits_1() {
 }
 
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn verify_refuses_unopenable_files_cleanly() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "zstd");
@@ -170,7 +165,6 @@ fn verify_refuses_unopenable_files_cleanly() {
 }
 
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn stream_over_a_damaged_chunk_fails_cleanly_or_plays_on() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "zstd");
@@ -205,7 +199,6 @@ fn stream_over_a_damaged_chunk_fails_cleanly_or_plays_on() {
 /// Replacing the package by a new bake while it streams is harmless (the old inode stays
 /// mapped); truncating it in place must give a clean "changed on disk" error, never SIGBUS.
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn stream_survives_replacement_and_reports_truncation() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "raw");

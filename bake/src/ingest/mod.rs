@@ -333,6 +333,25 @@ pub fn fnv1a64_hex(bytes: &[u8]) -> String {
     format!("{:016x}", fnv1a64(bytes))
 }
 
+/// A frame-named entry of a folder or glob must be a regular file: a folder or a dangling link
+/// named like a frame is an error, never a silently missing frame.
+fn require_regular_file(p: &Path) -> Result<(), IngestError> {
+    if p.is_file() {
+        return Ok(());
+    }
+    let what = if p.is_dir() {
+        "is a folder, not a frame file"
+    } else if p.symlink_metadata().is_ok() {
+        "is a link to nothing (dangling symlink)"
+    } else {
+        "cannot be read"
+    };
+    Err(IngestError::Io {
+        path: p.to_path_buf(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidInput, what),
+    })
+}
+
 /// Expands inputs into frame files: each input is a file (taken as is), a folder (its files with
 /// a [`FRAME_EXTENSIONS`] extension, not recursive) or a glob pattern (its matching frame files).
 /// The result is ordered by natural sort of the file name (`frame_2` before `frame_10`; ties by
@@ -359,7 +378,8 @@ pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
                     source,
                 })?;
                 let p = entry.path();
-                if p.is_file() && InputKind::from_path(&p).is_some() {
+                if InputKind::from_path(&p).is_some() {
+                    require_regular_file(&p)?;
                     found.push(p);
                 }
             }
@@ -381,11 +401,12 @@ pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
                     path: e.path().to_path_buf(),
                     source: e.into(),
                 })?;
-                if p.is_file() {
+                if InputKind::from_path(&p).is_some() {
+                    require_regular_file(&p)?;
                     matched += 1;
-                    if InputKind::from_path(&p).is_some() {
-                        found.push(p);
-                    }
+                    found.push(p);
+                } else if p.is_file() {
+                    matched += 1;
                 }
             }
             if found.len() == before {
