@@ -35,27 +35,6 @@ fn frame_values(t: usize, dims: [usize; 3]) -> Vec<f32> {
     v
 }
 
-/// An .npy v1.0 file of little-endian f32, C order, shape (nz, ny, nx), written by hand from the
-/// NumPy format specification.
-fn npy_f32(dims: [usize; 3], data: &[f32]) -> Vec<u8> {
-    assert_eq!(data.len(), dims.iter().product::<usize>());
-    let mut h = format!(
-        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}, {}), }}",
-        dims[2], dims[1], dims[0]
-    );
-    while (10 + h.len() + 1) % 64 != 0 {
-        h.push(' ');
-    }
-    h.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend((h.len() as u16).to_le_bytes());
-    out.extend(h.as_bytes());
-    for v in data {
-        out.extend(v.to_le_bytes());
-    }
-    out
-}
-
 fn frame_name(t: usize) -> String {
     format!("frame_{:04}.npy", t + 1)
 }

@@ -14,25 +14,6 @@ const PLAY: &str = "cloudloop-play";
 const DIMS: [usize; 3] = [6, 5, 4];
 const FRAMES: usize = 16;
 
-/// An .npy v1.0 file of little-endian f32, C order, shape (nz, ny, nx), written by hand.
-fn npy_f32(dims: [usize; 3], data: &[f32]) -> Vec<u8> {
-    let mut h = format!(
-        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}, {}), }}",
-        dims[2], dims[1], dims[0]
-    );
-    while (10 + h.len() + 1) % 64 != 0 {
-        h.push(' ');
-    }
-    h.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend((h.len() as u16).to_le_bytes());
-    out.extend(h.as_bytes());
-    for v in data {
-        out.extend(v.to_le_bytes());
-    }
-    out
-}
-
 /// Bake a small package (16 smooth npy frames, period 8) at `dir/name`, raw chunks so that
 /// every byte of a chunk maps to one voxel.
 fn bake_small(dir: &Path, name: &str, codec: &str) -> PathBuf {

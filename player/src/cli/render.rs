@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use cloudloop_player::render::{
     write_png, Camera, GifWriter, Lighting, RenderScratch, RenderSettings, Volume,
 };
-use cloudloop_player::{BlendMode, Player, PlayerOptions};
+use cloudloop_player::{Player, PlayerOptions};
 
 use super::stream::BlendArg;
 
@@ -105,10 +105,7 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
     let opts = PlayerOptions {
         seed: a.seed,
         start: a.start,
-        blend: match a.blend {
-            BlendArg::Linear => BlendMode::Linear,
-            BlendArg::Exact => BlendMode::Exact,
-        },
+        blend: a.blend.into(),
         ..PlayerOptions::default()
     };
     let mut player = Player::open_with(&a.package, opts)?;

@@ -19,6 +19,15 @@ pub enum BlendArg {
     Exact,
 }
 
+impl From<BlendArg> for BlendMode {
+    fn from(b: BlendArg) -> BlendMode {
+        match b {
+            BlendArg::Linear => BlendMode::Linear,
+            BlendArg::Exact => BlendMode::Exact,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum OutFormat {
     /// float32 .npy, dequantized, shape (nz, ny, nx).
@@ -113,10 +122,7 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
     let opts = PlayerOptions {
         seed: a.seed,
         start: a.start,
-        blend: match a.blend {
-            BlendArg::Linear => BlendMode::Linear,
-            BlendArg::Exact => BlendMode::Exact,
-        },
+        blend: a.blend.into(),
         check_raw_crc: !a.no_crc,
         threads: a.threads,
         ..PlayerOptions::default()
