@@ -35,27 +35,6 @@ fn frame_values(t: usize, dims: [usize; 3]) -> Vec<f32> {
     v
 }
 
-/// An .npy v1.0 file of little-endian f32, C order, shape (nz, ny, nx), written by hand from the
-/// NumPy format specification.
-fn npy_f32(dims: [usize; 3], data: &[f32]) -> Vec<u8> {
-    assert_eq!(data.len(), dims.iter().product::<usize>());
-    let mut h = format!(
-        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}, {}), }}",
-        dims[2], dims[1], dims[0]
-    );
-    while (10 + h.len() + 1) % 64 != 0 {
-        h.push(' ');
-    }
-    h.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend((h.len() as u16).to_le_bytes());
-    out.extend(h.as_bytes());
-    for v in data {
-        out.extend(v.to_le_bytes());
-    }
-    out
-}
-
 fn frame_name(t: usize) -> String {
     format!("frame_{:04}.npy", t + 1)
 }
@@ -414,11 +393,8 @@ fn folder_named_like_a_frame() {
 }
 
 /// A frame inside an input *folder* that cannot be read must not silently vanish from the
-/// sequence (the loop would skip a frame without telling). Today `expand_inputs` keeps only
-/// regular files from folders and globs, so a dangling symlink or a folder named like a frame
-/// is dropped without a word and the bake succeeds with 15 frames.
+/// sequence: a dangling symlink named like a frame is an error naming it.
 #[test]
-#[ignore = "ingest::expand_inputs silently skips unreadable frame entries in folders (reported to the lead)"]
 fn unreadable_frame_inside_a_folder_is_an_error() {
     let inputs = tempdir();
     let outs = tempdir();

@@ -1,8 +1,6 @@
 //! Hostile packages and faults for `cloudloop-play` (issue 7).
 //!
-//! NEEDS cloudloop-play: every test here is `#[ignore]`d until the player CLI (verify, stream) is
-//! merged; the lead removes the `ignore` attributes then. Contract assumed:
-//! `cloudloop-play verify PKG` exits 0 only when intact, else 1 listing the damaged places;
+//! Contract: `cloudloop-play verify PKG` exits 0 only when intact, else 1 listing the damaged places;
 //! `cloudloop-play stream PKG --frames N --seed S [--stdout]`.
 
 use std::path::{Path, PathBuf};
@@ -15,25 +13,6 @@ use cloudloop_tests::*;
 const PLAY: &str = "cloudloop-play";
 const DIMS: [usize; 3] = [6, 5, 4];
 const FRAMES: usize = 16;
-
-/// An .npy v1.0 file of little-endian f32, C order, shape (nz, ny, nx), written by hand.
-fn npy_f32(dims: [usize; 3], data: &[f32]) -> Vec<u8> {
-    let mut h = format!(
-        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}, {}), }}",
-        dims[2], dims[1], dims[0]
-    );
-    while (10 + h.len() + 1) % 64 != 0 {
-        h.push(' ');
-    }
-    h.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend((h.len() as u16).to_le_bytes());
-    out.extend(h.as_bytes());
-    for v in data {
-        out.extend(v.to_le_bytes());
-    }
-    out
-}
 
 /// Bake a small package (16 smooth npy frames, period 8) at `dir/name`, raw chunks so that
 /// every byte of a chunk maps to one voxel.
@@ -91,7 +70,6 @@ fn flip(path: &Path, at: u64) {
 }
 
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn verify_intact_package_exits_0() {
     let dir = tempdir();
     for codec in ["raw", "zstd"] {
@@ -103,7 +81,6 @@ fn verify_intact_package_exits_0() {
 }
 
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn verify_lists_every_damaged_place_and_exits_1() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
@@ -128,7 +105,6 @@ fn verify_lists_every_damaged_place_and_exits_1() {
 }
 
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn verify_refuses_unopenable_files_cleanly() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "zstd");
@@ -170,7 +146,6 @@ fn verify_refuses_unopenable_files_cleanly() {
 }
 
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn stream_over_a_damaged_chunk_fails_cleanly_or_plays_on() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "zstd");
@@ -205,7 +180,6 @@ fn stream_over_a_damaged_chunk_fails_cleanly_or_plays_on() {
 /// Replacing the package by a new bake while it streams is harmless (the old inode stays
 /// mapped); truncating it in place must give a clean "changed on disk" error, never SIGBUS.
 #[test]
-#[ignore = "needs cloudloop-play; enabled after merge"]
 fn stream_survives_replacement_and_reports_truncation() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
