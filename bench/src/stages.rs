@@ -1042,13 +1042,14 @@ fn scaling_analysis(
         for side in [64usize, 128, 256] {
             let scale = side.pow(3) as f64 / nv;
             let per = b * scale;
-            // a + per·n + 3 n² f64 (D, window cost, probabilities) <= budget
+            // a + per·n + 24 n² <= budget: D and the window cost are n×n f64 each (16 n²
+            // bytes), 8 n² more for the transition work and slack.
             let qa = 24.0;
             let disc = per * per + 4.0 * qa * (BUDGET_BYTES - a.max(0.0));
             let n = ((-per + disc.sqrt()) / (2.0 * qa)).floor();
             let d_secs = distance::distance_flops(n as usize, side.pow(3)) / distance_rate.max(1.0);
             r.row(
-                &format!("  largest sequence in 24 GiB at {side}^3"),
+                &format!("  largest sequence in 24 GiB at {side}^3 (+24 n² B)"),
                 format!(
                     "n ≈ {n:.0} frames ({} of f32 input); D alone then ≈ {} at this run's {:.1} GFLOP/s",
                     mib(n * side.pow(3) as f64 * 4.0),
