@@ -45,199 +45,85 @@ pub fn best_of_pair(reps: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> (f
 // Arithmetic peak.
 
 /// Independent accumulator chains per kernel: enough to cover latency × pipes on current x86
-/// (FMA latency 4-5 × 2 pipes; mul+add latency 6-8 with 2 mul + 2 add pipes on Zen).
+/// (FMA latency 4-5 × 2 pipes; mul+add latency 6-8 with 2 mul + 2 add pipes on Zen), and few
+/// enough to stay in registers (12 of the 16 xmm/ymm registers of SSE/AVX).
 const CHAINS: usize = 12;
 
-/// One arithmetic peak kernel.
+/// The arithmetic peak kernel for the ISA this binary was compiled for: CHAINS independent
+/// vectors of `lanes` f32, each updated `c = c·m + a` per iteration (one FMA where the build has
+/// FMA, else one mul and one add), all in registers. Plain safe Rust that the compiler
+/// vectorises for the build's target features — the same features the production kernels get.
+/// (The CPU's best ISA cannot be reached from a baseline build without `unsafe` run-time
+/// dispatch; build with `RUSTFLAGS="-C target-cpu=native"` to measure it.)
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PeakKernel {
-    /// 4-lane SSE `mul` + `add` (x86_64 baseline).
-    MulAdd128,
-    /// 8-lane AVX `mul` + `add`.
-    MulAdd256,
-    /// 8-lane AVX2/FMA3 `vfmadd`.
-    Fma256,
-    /// 16-lane AVX-512 `vfmadd`.
-    Fma512,
-    /// Portable scalar-array fallback (not x86_64): f32 `c = c·m + a`, auto-vectorised.
-    Portable,
+pub struct PeakKernel {
+    pub lanes: usize,
+    pub fma: bool,
 }
 
 impl PeakKernel {
-    pub fn describe(self) -> &'static str {
-        match self {
-            PeakKernel::MulAdd128 => "SSE mul+add, 4 lanes (no FMA in this build)",
-            PeakKernel::MulAdd256 => "AVX mul+add, 8 lanes (no FMA in this build)",
-            PeakKernel::Fma256 => "AVX2 FMA3, 8 lanes",
-            PeakKernel::Fma512 => "AVX-512 FMA, 16 lanes",
-            PeakKernel::Portable => "portable f32 mul+add",
+    pub fn compiled() -> PeakKernel {
+        let lanes = if cfg!(target_feature = "avx512f") {
+            16
+        } else if cfg!(target_feature = "avx") {
+            8
+        } else {
+            4
+        };
+        PeakKernel {
+            lanes,
+            fma: cfg!(target_feature = "fma"),
         }
     }
+
+    pub fn describe(self) -> String {
+        let isa = match (cfg!(target_arch = "x86_64"), self.lanes) {
+            (true, 16) => "AVX-512",
+            (true, 8) => "AVX",
+            (true, _) => "SSE",
+            (false, _) => "SIMD",
+        };
+        if self.fma {
+            format!("{isa} FMA, {} lanes", self.lanes)
+        } else {
+            format!("{isa} mul+add, {} lanes (no FMA in this build)", self.lanes)
+        }
+    }
+
     /// Flops per inner iteration: CHAINS vectors × lanes × 2 (one mul and one add, or one FMA).
     fn flops_per_iter(self) -> f64 {
-        let lanes = match self {
-            PeakKernel::MulAdd128 => 4,
-            PeakKernel::MulAdd256 | PeakKernel::Fma256 | PeakKernel::Portable => 8,
-            PeakKernel::Fma512 => 16,
-        };
-        (CHAINS * lanes * 2) as f64
-    }
-
-    /// The kernel for the ISA this binary was compiled for (what the production kernels can use).
-    pub fn compiled() -> PeakKernel {
-        if !cfg!(target_arch = "x86_64") {
-            PeakKernel::Portable
-        } else if cfg!(target_feature = "avx512f") {
-            PeakKernel::Fma512
-        } else if cfg!(all(target_feature = "avx2", target_feature = "fma")) {
-            PeakKernel::Fma256
-        } else if cfg!(target_feature = "avx") {
-            PeakKernel::MulAdd256
-        } else {
-            PeakKernel::MulAdd128
-        }
-    }
-
-    /// The best kernel this CPU can run (runtime detection): the machine's limit.
-    pub fn best_available() -> PeakKernel {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return PeakKernel::Fma512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return PeakKernel::Fma256;
-            }
-            if std::arch::is_x86_feature_detected!("avx") {
-                return PeakKernel::MulAdd256;
-            }
-            PeakKernel::MulAdd128
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        PeakKernel::Portable
+        (CHAINS * self.lanes * 2) as f64
     }
 
     fn run(self, iters: u64) -> f32 {
-        #[cfg(target_arch = "x86_64")]
-        {
-            use std::arch::is_x86_feature_detected as has;
-            match self {
-                PeakKernel::MulAdd128 => {
-                    // SAFETY: SSE is part of the x86_64 baseline.
-                    return unsafe { x86::muladd128(iters) };
-                }
-                PeakKernel::MulAdd256 if has!("avx") => {
-                    // SAFETY: AVX was detected at run time.
-                    return unsafe { x86::muladd256(iters) };
-                }
-                PeakKernel::Fma256 if has!("avx2") && has!("fma") => {
-                    // SAFETY: AVX2 and FMA were detected at run time.
-                    return unsafe { x86::fma256(iters) };
-                }
-                PeakKernel::Fma512 if has!("avx512f") => {
-                    // SAFETY: AVX-512F was detected at run time.
-                    return unsafe { x86::fma512(iters) };
-                }
-                _ => {}
-            }
+        match (self.lanes, self.fma) {
+            (16, true) => chains::<16, true>(iters),
+            (16, false) => chains::<16, false>(iters),
+            (8, true) => chains::<8, true>(iters),
+            (8, false) => chains::<8, false>(iters),
+            (_, true) => chains::<4, true>(iters),
+            (_, false) => chains::<4, false>(iters),
         }
-        portable(iters)
     }
 }
 
-fn portable(iters: u64) -> f32 {
-    let mut acc = [[0f32; 8]; CHAINS];
+/// `c = c·m + a` on CHAINS vectors of W lanes for `iters` iterations. The accumulators go
+/// through `black_box` at the end so no lane can be optimised away; `m` and `a` are opaque so
+/// nothing is folded. Converges to a/(1-m) = 0.1: no overflow, no subnormals.
+fn chains<const W: usize, const FMA: bool>(iters: u64) -> f32 {
+    let mut acc = [[0f32; W]; CHAINS];
     for (k, c) in acc.iter_mut().enumerate() {
-        *c = [k as f32 * 0.01; 8];
+        *c = [k as f32 * 0.01; W];
     }
     let (m, a) = (black_box(0.999_999f32), black_box(1e-7f32));
     for _ in 0..iters {
         for c in acc.iter_mut() {
             for v in c.iter_mut() {
-                *v = *v * m + a;
+                *v = if FMA { v.mul_add(m, a) } else { *v * m + a };
             }
         }
     }
     black_box(acc).iter().flatten().sum()
-}
-
-#[cfg(target_arch = "x86_64")]
-mod x86 {
-    //! `c = c·m + a` on CHAINS register-resident vectors. The accumulators go through
-    //! `black_box` at the end so no lane can be optimised away.
-    use super::CHAINS;
-    use std::arch::x86_64::*;
-    use std::hint::black_box;
-
-    #[target_feature(enable = "sse")]
-    pub fn muladd128(iters: u64) -> f32 {
-        let m = _mm_set1_ps(black_box(0.999_999));
-        let a = _mm_set1_ps(black_box(1e-7));
-        let mut acc = [_mm_setzero_ps(); CHAINS];
-        for (k, c) in acc.iter_mut().enumerate() {
-            *c = _mm_set1_ps(k as f32 * 0.01);
-        }
-        for _ in 0..iters {
-            for c in acc.iter_mut() {
-                *c = _mm_add_ps(_mm_mul_ps(*c, m), a);
-            }
-        }
-        let acc = black_box(acc);
-        acc.iter().fold(0.0, |s, &c| s + _mm_cvtss_f32(c))
-    }
-
-    #[target_feature(enable = "avx")]
-    pub fn muladd256(iters: u64) -> f32 {
-        let m = _mm256_set1_ps(black_box(0.999_999));
-        let a = _mm256_set1_ps(black_box(1e-7));
-        let mut acc = [_mm256_setzero_ps(); CHAINS];
-        for (k, c) in acc.iter_mut().enumerate() {
-            *c = _mm256_set1_ps(k as f32 * 0.01);
-        }
-        for _ in 0..iters {
-            for c in acc.iter_mut() {
-                *c = _mm256_add_ps(_mm256_mul_ps(*c, m), a);
-            }
-        }
-        let acc = black_box(acc);
-        acc.iter().fold(0.0, |s, &c| s + _mm256_cvtss_f32(c))
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    pub fn fma256(iters: u64) -> f32 {
-        let m = _mm256_set1_ps(black_box(0.999_999));
-        let a = _mm256_set1_ps(black_box(1e-7));
-        let mut acc = [_mm256_setzero_ps(); CHAINS];
-        for (k, c) in acc.iter_mut().enumerate() {
-            *c = _mm256_set1_ps(k as f32 * 0.01);
-        }
-        for _ in 0..iters {
-            for c in acc.iter_mut() {
-                *c = _mm256_fmadd_ps(*c, m, a);
-            }
-        }
-        let acc = black_box(acc);
-        acc.iter().fold(0.0, |s, &c| s + _mm256_cvtss_f32(c))
-    }
-
-    #[target_feature(enable = "avx512f")]
-    pub fn fma512(iters: u64) -> f32 {
-        let m = _mm512_set1_ps(black_box(0.999_999));
-        let a = _mm512_set1_ps(black_box(1e-7));
-        let mut acc = [_mm512_setzero_ps(); CHAINS];
-        for (k, c) in acc.iter_mut().enumerate() {
-            *c = _mm512_set1_ps(k as f32 * 0.01);
-        }
-        for _ in 0..iters {
-            for c in acc.iter_mut() {
-                *c = _mm512_fmadd_ps(*c, m, a);
-            }
-        }
-        let acc = black_box(acc);
-        acc.iter().fold(0.0, |s, &c| s + _mm512_reduce_add_ps(c))
-    }
 }
 
 /// Measured arithmetic peak of one kernel.
@@ -311,6 +197,33 @@ pub fn memcpy_seconds(bytes: usize, min_total: Duration) -> (f64, f64) {
     (single, par)
 }
 
+/// Best seconds to copy `bytes` bytes from memory that is not in the cache (single-threaded and
+/// [`par_copy`]): every repetition reads the next `bytes` of a source pool of at least 256 MiB
+/// (far beyond the last-level cache) into the same destination, as a player reads the frames
+/// of a package far bigger than the cache into its reused buffers.
+pub fn memcpy_cold_seconds(bytes: usize, min_total: Duration) -> (f64, f64) {
+    let slots = (256usize << 20).div_ceil(bytes.max(1)).max(4);
+    let pool: Vec<u8> = (0..bytes * slots).map(|i| (i * 31 + 7) as u8).collect();
+    let mut dst = vec![0u8; bytes];
+    dst.copy_from_slice(&pool[..bytes]);
+    let mut k = 0usize;
+    let mut next = || {
+        k = (k + 1) % slots;
+        k * bytes
+    };
+    let single = best_of(5, min_total, || {
+        let o = next();
+        dst.copy_from_slice(black_box(&pool[o..o + bytes]));
+        black_box(&mut dst);
+    });
+    let par = best_of(5, min_total, || {
+        let o = next();
+        par_copy(&mut dst, black_box(&pool[o..o + bytes]));
+        black_box(&mut dst);
+    });
+    (single, par)
+}
+
 /// Sum of f32 with 16 independent lanes (vectorises; read-bandwidth bound on big arrays).
 pub fn stream_sum(v: &[f32]) -> f32 {
     let mut acc = [0f32; 16];
@@ -370,21 +283,15 @@ mod tests {
     }
 
     #[test]
-    fn peak_kernels_run_and_count_flops() {
-        // Every kernel the CPU can run gives the same fixed point c = a / (1 - m) ≈ 0.1 per lane.
-        for k in [
-            PeakKernel::compiled(),
-            PeakKernel::best_available(),
-            PeakKernel::Portable,
-        ] {
-            let v = k.run(200_000);
-            assert!(v.is_finite() && v > 0.0, "{k:?}: {v}");
-        }
-        assert_eq!(
-            PeakKernel::MulAdd128.flops_per_iter(),
-            (CHAINS * 4 * 2) as f64
-        );
-        assert_eq!(PeakKernel::Fma256.flops_per_iter(), (CHAINS * 8 * 2) as f64);
+    fn peak_kernel_runs_and_counts_flops() {
+        let k = PeakKernel::compiled();
+        // 200000 iterations of c = c·m + a from c ≤ 0.11 stay near the fixed point 0.1.
+        let v = k.run(200_000);
+        let n = (CHAINS * k.lanes) as f32;
+        assert!(v.is_finite() && v > 0.0 && v < 0.2 * n, "{k:?}: {v}");
+        assert_eq!(k.flops_per_iter(), (CHAINS * k.lanes * 2) as f64);
+        let start: f32 = (0..CHAINS).map(|i| 4.0 * i as f32 * 0.01).sum();
+        assert!((chains::<4, false>(0) - start).abs() < 1e-5);
     }
 
     #[test]

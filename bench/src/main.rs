@@ -6,6 +6,7 @@
 //! The bench builds its own inputs (a deterministic synthetic sequence, written as `.raw` f32
 //! frames into a temporary folder) and runs the release `cloudloop-bake` / `cloudloop-play`
 //! binaries found next to itself in `target/release/`.
+#![forbid(unsafe_code)]
 
 mod child;
 mod limits;

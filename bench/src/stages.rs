@@ -30,7 +30,6 @@ pub struct Bins {
 #[derive(Debug, Clone, Copy)]
 pub struct Limits {
     pub peak_compiled: Peak,
-    pub peak_best: Peak,
     pub bw: Bandwidth,
 }
 
@@ -48,15 +47,9 @@ pub fn limits(r: &mut Report, cfg: &Config) -> Limits {
         &format!("peak, compiled ISA: {}", kc.describe()),
         line(&peak_compiled),
     );
-    let kb = PeakKernel::best_available();
-    let peak_best = if kb == kc {
-        peak_compiled
-    } else {
-        limits::measure_peak(kb, 0.15)
-    };
     r.row(
-        &format!("peak, best ISA of this CPU: {}", kb.describe()),
-        line(&peak_best),
+        "peak, best ISA of this CPU",
+        "not measured: the build cannot run it without unsafe dispatch (see BENCHMARKS.md)",
     );
     r.note(
         "  (12 independent register-resident chains c = c*m + a per thread; 2 flops per mul+add or FMA)",
@@ -76,11 +69,7 @@ pub fn limits(r: &mut Report, cfg: &Config) -> Limits {
             bw.read_single, bw.read_all
         ),
     );
-    Limits {
-        peak_compiled,
-        peak_best,
-        bw,
-    }
+    Limits { peak_compiled, bw }
 }
 
 /// State carried between sections.
@@ -252,18 +241,6 @@ impl Ctx {
             ">= 30%",
             pct >= 30.0,
         );
-        let pb = self.lim.peak_best;
-        if pb.kernel != pc.kernel {
-            r.row(
-                "share of the best-ISA peak of this CPU",
-                format!(
-                    "{:.0}% of {:.1} GFLOP/s ({}; needs -C target-cpu / target-feature)",
-                    100.0 * gf / pb.all,
-                    pb.all,
-                    pb.kernel.describe()
-                ),
-            );
-        }
         if let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(1).build() {
             let t1 = best_of(1, Duration::ZERO, || {
                 black_box(pool.install(|| distance::distance_matrix(black_box(&refs))));
@@ -325,7 +302,8 @@ impl Ctx {
                 max_dl = max_dl.max(d);
                 sum_dl += d;
             }
-            let (cs, cp) = limits::memcpy_seconds(nv * 4, Duration::from_millis(200));
+            let (hs, hp) = limits::memcpy_seconds(nv * 4, Duration::from_millis(200));
+            let (cs, cp) = limits::memcpy_cold_seconds(nv * 4, Duration::from_millis(200));
             let mc = cs.min(cp);
             let ns = |t: f64| t * 1e9 / nv as f64;
             r.row(
@@ -346,12 +324,16 @@ impl Ctx {
                 format!("max {max_dl:.4}, mean {:.2e}", sum_dl / nv as f64),
             );
             r.row(
-                &format!("memcpy of the volume ({})", mib((nv * 4) as f64)),
+                &format!(
+                    "memcpy of the volume ({}), source not cached",
+                    mib((nv * 4) as f64)
+                ),
                 format!(
-                    "{:>9}  (1 thread {}, all threads {})",
+                    "{:>9}  (1 thread {}, all threads {}; cached source: {})",
                     secs(mc),
                     secs(cs),
-                    secs(cp)
+                    secs(cp),
+                    secs(hs.min(hp))
                 ),
             );
             let floor = (nv * 4) as f64 / (self.lim.bw.copy_all * 1e9);
@@ -496,19 +478,21 @@ impl Ctx {
         ));
         let dims_v = self.voxels();
         let plane_bytes = 2 * dims_v; // two 8-bit channels
-        let (cs, cp) = limits::memcpy_seconds(plane_bytes, Duration::from_millis(300));
+        let (hs, hp) = limits::memcpy_seconds(plane_bytes, Duration::from_millis(300));
+        let (cs, cp) = limits::memcpy_cold_seconds(plane_bytes, Duration::from_millis(300));
         let mc = cs.min(cp);
         r.row(
             &format!(
-                "memcpy of one frame's two channels ({})",
+                "memcpy of one frame's two channels ({}), not cached",
                 mib(plane_bytes as f64)
             ),
             format!(
-                "{:>9} = {:.0} frames/s (1 thread {}, all threads {})",
+                "{:>9} = {:.0} frames/s (1 thread {}, all threads {}; cached source: {})",
                 secs(mc),
                 1.0 / mc,
                 secs(cs),
-                secs(cp)
+                secs(cp),
+                secs(hs.min(hp))
             ),
         );
         let secs_play = self.cfg.play_seconds;
