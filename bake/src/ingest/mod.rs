@@ -352,11 +352,12 @@ fn require_regular_file(p: &Path) -> Result<(), IngestError> {
     })
 }
 
-/// Expands inputs into frame files: each input is a file (taken as is), a folder (its files with
+/// Expands inputs into frame files: each input is a file (taken as is), a folder (its entries with
 /// a [`FRAME_EXTENSIONS`] extension, not recursive) or a glob pattern (its matching frame files).
 /// The result is ordered by natural sort of the file name (`frame_2` before `frame_10`; ties by
 /// the full path) with duplicates (same canonical path) removed. A missing path, a folder without
-/// frame files or a glob without matching frame files is an error naming that input.
+/// frame files or a glob without matching frame files is an error naming that input, and so is a
+/// frame-named entry that is not a regular file (a folder or a dangling link).
 pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
     if inputs.is_empty() {
         return Err(IngestError::Empty);
