@@ -1180,7 +1180,10 @@ fn expand_folders_globs_files() {
     // A folder with a frame-like name is an error naming it, never a silently missing frame.
     std::fs::create_dir(d.join("sub.npy")).unwrap();
     let err = expand_inputs(&[s(d)]).unwrap_err().to_string();
-    assert!(err.contains("sub.npy") && err.contains("is a folder"), "{err}");
+    assert!(
+        err.contains("sub.npy") && err.contains("is a folder"),
+        "{err}"
+    );
     std::fs::remove_dir(d.join("sub.npy")).unwrap();
 
     let got = expand_inputs(&[s(d)]).unwrap();
