@@ -176,6 +176,8 @@ impl Target {
 #[derive(Debug)]
 pub struct PackageWriter {
     final_path: PathBuf,
+    /// The target's folder, resolved once by `Target::resolve`.
+    dir: PathBuf,
     tmp_path: PathBuf,
     out: Option<BufWriter<File>>,
     pos: u64,
@@ -203,10 +205,10 @@ impl PackageWriter {
         let target = Target::resolve(&final_path)?;
         remove_stale_temps(&target.dir, &target.name);
         let file = target.create_temp()?;
-        let tmp_path = target.tmp_path;
         let mut w = PackageWriter {
             final_path,
-            tmp_path,
+            dir: target.dir,
+            tmp_path: target.tmp_path,
             out: Some(BufWriter::with_capacity(1 << 20, file)),
             pos: 0,
             meta: meta.clone(),
@@ -470,15 +472,8 @@ impl PackageWriter {
             source,
         })?;
         // Make the rename durable.
-        if let Some(dir) = self.final_path.parent() {
-            let dir = if dir.as_os_str().is_empty() {
-                Path::new(".")
-            } else {
-                dir
-            };
-            if let Ok(d) = File::open(dir) {
-                let _ = d.sync_all();
-            }
+        if let Ok(d) = File::open(&self.dir) {
+            let _ = d.sync_all();
         }
         self.tmp_path = PathBuf::new();
         Ok(self.final_path.clone())
