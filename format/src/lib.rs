@@ -13,7 +13,9 @@
 //! memory map in `reader.rs`.
 #![deny(unsafe_code)]
 
+pub mod atomic;
 pub mod error;
+pub mod grid;
 pub mod inspect;
 pub mod layout;
 pub mod meta;

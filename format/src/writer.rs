@@ -1,17 +1,19 @@
 //! Streaming, deterministic, atomic package writer.
 //!
 //! Frames are appended one by one as already-encoded chunks (the bake encodes chunks in parallel
-//! with [`encode_chunk`]; this crate stays free of thread pools). The file is written to a
-//! temporary name in the target folder, fsynced and renamed over the target by
-//! [`PackageWriter::finish`]; dropping an unfinished writer removes the temporary file, so a
-//! failed or interrupted bake never leaves a partial package under the output name and never
-//! touches a previous package there. A writer killed outright (SIGKILL) cannot clean up: its
-//! temporary file stays until the next [`PackageWriter::create`] for the same target removes it.
+//! with [`encode_chunk`]; this crate stays free of thread pools). The file is an
+//! [`AtomicFile`](crate::atomic::AtomicFile): written to a temporary name in the target folder,
+//! fsynced and renamed over the target by [`PackageWriter::finish`]; dropping an unfinished
+//! writer removes the temporary file, so a failed or interrupted bake never leaves a partial
+//! package under the output name and never touches a previous package there. A writer killed
+//! outright (SIGKILL) cannot clean up: its temporary file stays until the next
+//! [`PackageWriter::create`] for the same target removes it. The target rules (no folder, FIFO
+//! or device; symlinks replaced, not followed) are those of [`crate::atomic`].
 
-use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
+use crate::atomic::AtomicFile;
 use crate::error::{Error, Result};
 use crate::layout::{
     align_up, kind, ChunkRecord, Codec, Header, SectionEntry, ALIGN, HEADER_LEN, SECTION_ENTRY_LEN,
@@ -61,125 +63,12 @@ pub fn encode_chunk(raw: &[u8], codec: Codec, level: i32) -> std::io::Result<Enc
     })
 }
 
-/// The temporary name a writer of process `pid` uses for the package file `name`.
-fn temp_name(name: &str, pid: u32) -> String {
-    format!(".{name}.tmp-{pid}")
-}
-
-/// Whether process `pid` may still be running. `false` only when the system says for sure that
-/// it is not: on Linux, when `/proc` is mounted and has no entry for it. Elsewhere, always `true`.
-fn may_be_running(pid: u32) -> bool {
-    if cfg!(target_os = "linux") && Path::new("/proc/self").exists() {
-        Path::new("/proc").join(pid.to_string()).exists()
-    } else {
-        true
-    }
-}
-
-/// Remove the temporary files that writers of `name` left in `dir` when they were killed
-/// (SIGKILL, power loss: no destructor ran). A temporary file is only removed when its process is
-/// known to be gone, so a bake still running into the same target is never disturbed. Best
-/// effort: failures are ignored (the new bake does not depend on them). Returns what it removed.
-pub(crate) fn remove_stale_temps(dir: &Path, name: &str) -> Vec<PathBuf> {
-    let prefix = format!(".{name}.tmp-");
-    let own = std::process::id();
-    let mut removed = Vec::new();
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return removed;
-    };
-    for entry in entries.flatten() {
-        let file_name = entry.file_name();
-        let Some(pid) = file_name
-            .to_str()
-            .and_then(|n| n.strip_prefix(&prefix))
-            .filter(|p| !p.is_empty() && p.bytes().all(|c| c.is_ascii_digit()))
-            .and_then(|p| p.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        let is_file = entry.file_type().map(|t| t.is_file()).unwrap_or(false);
-        if pid == own || !is_file || may_be_running(pid) {
-            continue;
-        }
-        let path = entry.path();
-        if std::fs::remove_file(&path).is_ok() {
-            removed.push(path);
-        }
-    }
-    removed
-}
-
-/// Where a package will be written: its folder, its file name and the writer's temporary file.
-struct Target {
-    dir: PathBuf,
-    name: String,
-    tmp_path: PathBuf,
-}
-
-impl Target {
-    /// Check the output path: it has a file name, is not a folder, and its folder exists.
-    fn resolve(final_path: &Path) -> Result<Target> {
-        let invalid = |reason: String| Error::Invalid {
-            path: final_path.to_path_buf(),
-            reason,
-        };
-        let name = final_path
-            .file_name()
-            .ok_or_else(|| invalid("output path has no file name".into()))?
-            .to_string_lossy()
-            .into_owned();
-        let dir = match final_path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        if !dir.exists() {
-            return Err(Error::Io {
-                path: final_path.to_path_buf(),
-                action: "output folder does not exist",
-                source: std::io::Error::from(std::io::ErrorKind::NotFound),
-            });
-        }
-        if !dir.is_dir() {
-            return Err(invalid(format!(
-                "the output folder {} is not a folder",
-                dir.display()
-            )));
-        }
-        if final_path.is_dir() {
-            return Err(invalid(
-                "is a folder: give the package's file name, e.g. out/clouds.cloudloop".into(),
-            ));
-        }
-        let tmp_path = dir.join(temp_name(&name, std::process::id()));
-        Ok(Target {
-            dir,
-            name,
-            tmp_path,
-        })
-    }
-
-    fn create_temp(&self) -> Result<File> {
-        OpenOptions::new()
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&self.tmp_path)
-            .map_err(|source| Error::Io {
-                path: self.tmp_path.clone(),
-                action: "cannot create temporary output file",
-                source,
-            })
-    }
-}
-
 /// Streaming writer. See the module docs for the atomicity guarantee.
 #[derive(Debug)]
 pub struct PackageWriter {
     final_path: PathBuf,
-    /// The target's folder, resolved once by `Target::resolve`.
-    dir: PathBuf,
     tmp_path: PathBuf,
-    out: Option<BufWriter<File>>,
+    out: Option<BufWriter<AtomicFile>>,
     pos: u64,
     meta: Metadata,
     meta_bytes: Vec<u8>,
@@ -202,13 +91,10 @@ impl PackageWriter {
             path: final_path.clone(),
             reason: format!("cannot encode metadata: {e}"),
         })?;
-        let target = Target::resolve(&final_path)?;
-        remove_stale_temps(&target.dir, &target.name);
-        let file = target.create_temp()?;
+        let file = AtomicFile::create(&final_path)?;
         let mut w = PackageWriter {
             final_path,
-            dir: target.dir,
-            tmp_path: target.tmp_path,
+            tmp_path: file.temp_path().to_path_buf(),
             out: Some(BufWriter::with_capacity(1 << 20, file)),
             pos: 0,
             meta: meta.clone(),
@@ -229,13 +115,7 @@ impl PackageWriter {
     /// temporary file is created and removed again). The bake calls this before its work, so
     /// an unusable output fails at once instead of after the whole bake.
     pub fn check_target(path: impl AsRef<Path>) -> Result<()> {
-        let target = Target::resolve(path.as_ref())?;
-        drop(target.create_temp()?);
-        std::fs::remove_file(&target.tmp_path).map_err(|source| Error::Io {
-            path: target.tmp_path.clone(),
-            action: "cannot remove temporary output file",
-            source,
-        })
+        crate::atomic::check_target(path)
     }
 
     /// The path the package will have once finished.
@@ -435,7 +315,7 @@ impl PackageWriter {
             fidx.extend_from_slice(&r.encode());
         }
         entries.push(self.section(kind::FIDX, &fidx)?);
-        // Section table (not aligned: it directly follows the last section's padding).
+        // Section table, 4 KiB-aligned like the sections.
         self.align()?;
         let table_offset = self.pos;
         let mut table = Vec::with_capacity(entries.len() * SECTION_ENTRY_LEN);
@@ -463,35 +343,14 @@ impl PackageWriter {
         let hdr = header.encode();
         file.seek(SeekFrom::Start(0))
             .and_then(|_| file.write_all(&hdr))
-            .and_then(|_| file.sync_all())
-            .map_err(self.io_err("cannot write and sync the package"))?;
-        drop(file);
-        std::fs::rename(&self.tmp_path, &self.final_path).map_err(|source| Error::Io {
-            path: self.final_path.clone(),
-            action: "cannot move the finished package into place",
-            source,
-        })?;
-        // Make the rename durable.
-        if let Ok(d) = File::open(&self.dir) {
-            let _ = d.sync_all();
-        }
-        self.tmp_path = PathBuf::new();
-        Ok(self.final_path.clone())
-    }
-}
-
-impl Drop for PackageWriter {
-    fn drop(&mut self) {
-        if !self.tmp_path.as_os_str().is_empty() {
-            drop(self.out.take());
-            let _ = std::fs::remove_file(&self.tmp_path);
-        }
+            .map_err(self.io_err("cannot write the package header"))?;
+        file.commit()
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use crate::atomic::{may_be_running, temp_name};
     use crate::testing::{write_test_package, TestSpec};
 
     /// The pid of a process that has exited (and been reaped).
@@ -552,25 +411,5 @@ mod tests {
         ];
         want.sort();
         assert_eq!(names, want);
-    }
-
-    #[test]
-    fn remove_stale_temps_reports_what_it_removed() {
-        let dir = tempfile::tempdir().unwrap();
-        assert!(remove_stale_temps(dir.path(), "x").is_empty());
-        assert!(remove_stale_temps(&dir.path().join("missing"), "x").is_empty());
-        let own = dir.path().join(temp_name("x", std::process::id()));
-        std::fs::write(&own, b"mine").unwrap();
-        assert!(remove_stale_temps(dir.path(), "x").is_empty());
-        assert!(
-            own.exists(),
-            "the calling process's own temp name is never removed"
-        );
-        #[cfg(target_os = "linux")]
-        {
-            let stale = dir.path().join(temp_name("x", dead_pid()));
-            std::fs::write(&stale, b"old").unwrap();
-            assert_eq!(remove_stale_temps(dir.path(), "x"), vec![stale]);
-        }
     }
 }
