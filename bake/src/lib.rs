@@ -4,7 +4,8 @@
 //! [`ingest`] (frames on disk → dense f32 volumes), [`distance`] (eq. 1), [`transition`]
 //! (window cost, exp(-D'/σ), pruning, future cost, strongly connected component),
 //! [`attenuation`] (eq. 3), [`quantize`], and [`pipeline`] which runs them and writes the package.
-//! [`synth`] generates deterministic simulated sequences for tests and benchmarks.
+//! Simulated test sequences are the `cloudloop-synth` crate's; command-line support is
+//! `cloudloop-cli`'s.
 #![forbid(unsafe_code)]
 
 pub mod attenuation;
@@ -12,5 +13,4 @@ pub mod distance;
 pub mod ingest;
 pub mod pipeline;
 pub mod quantize;
-pub mod synth;
 pub mod transition;

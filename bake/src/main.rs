@@ -9,6 +9,7 @@ use clap::{Parser, ValueEnum};
 use cloudloop_bake::ingest::{self, RawSpec, RawType};
 use cloudloop_bake::pipeline::{self, BakeOptions, BakeSummary, Observer, Stage};
 use cloudloop_bake::transition::TransitionOptions;
+use cloudloop_cli::parse_vec3;
 use cloudloop_format::Codec;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -31,21 +32,6 @@ fn parse_bits(s: &str) -> Result<u8, String> {
         "16" => Ok(16),
         _ => Err(format!("{s:?}: use 8 or 16")),
     }
-}
-
-fn parse_vec3<T: std::str::FromStr>(s: &str) -> Result<[T; 3], String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    if parts.len() != 3 {
-        return Err(format!("expected three comma-separated numbers, got {s:?}"));
-    }
-    let mut out = Vec::with_capacity(3);
-    for p in parts {
-        out.push(
-            p.parse::<T>()
-                .map_err(|_| format!("{p:?} is not a number"))?,
-        );
-    }
-    out.try_into().map_err(|_| "three numbers".to_string())
 }
 
 /// Bake a simulated cloud sequence into an endless, randomly playable, pre-lit cloud-loop package
@@ -149,27 +135,36 @@ impl Observer for Bars {
     }
 }
 
-fn print_summary(s: &BakeSummary) {
-    println!("baked {}", s.output.display());
-    println!(
+fn summary_text(s: &BakeSummary) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
+    let _ = writeln!(t, "baked {}", s.output.display());
+    let _ = writeln!(
+        t,
         "  frames {}  grid {} x {} x {}  origin {:?}  voxel {:?}",
         s.frames, s.dims[0], s.dims[1], s.dims[2], s.index_origin, s.voxel_size
     );
     if let Some((lo, hi)) = s.union_box {
-        println!("  union of active boxes {lo:?} -> {hi:?} (index space, inclusive)");
+        let _ = writeln!(
+            t,
+            "  union of active boxes {lo:?} -> {hi:?} (index space, inclusive)"
+        );
     }
     for st in &s.stages {
-        println!("  {:<20} {:>8.3} s", st.stage, st.seconds);
+        let _ = writeln!(t, "  {:<20} {:>8.3} s", st.stage, st.seconds);
     }
-    println!("  {:<20} {:>8.3} s", "total", s.total_seconds);
-    println!(
+    let _ = writeln!(t, "  {:<20} {:>8.3} s", "total", s.total_seconds);
+    let _ = writeln!(
+        t,
         "  package {} bytes, {:.1}x smaller than the f32 input ({} bytes)",
         s.package_bytes, s.compression_ratio, s.f32_input_bytes
     );
-    println!(
+    let _ = writeln!(
+        t,
         "  transitions kept {}  (sigma {:.4}), component {} decision frames, {} of {} frames reachable forever",
         s.transitions_kept, s.sigma, s.component_nodes, s.reachable_frames, s.frames
     );
+    t
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -216,28 +211,15 @@ fn run(args: Args) -> anyhow::Result<()> {
     };
     let summary = pipeline::bake(&inputs, &args.output, &opts, &obs)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        let json = serde_json::to_string_pretty(&summary)?;
+        cloudloop_cli::output::print_stdout(&format!("{json}\n"))?;
     } else if !args.quiet {
-        print_summary(&summary);
+        cloudloop_cli::output::print_stdout(&summary_text(&summary))?;
     }
     Ok(())
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            let mut msg = e.to_string();
-            for cause in e.chain().skip(1) {
-                let c = cause.to_string();
-                if !msg.contains(&c) {
-                    msg.push_str(": ");
-                    msg.push_str(&c);
-                }
-            }
-            eprintln!("cloudloop-bake: error: {msg}");
-            ExitCode::FAILURE
-        }
-    }
+    cloudloop_cli::main("cloudloop-bake", || run(args).map(|()| ExitCode::SUCCESS))
 }

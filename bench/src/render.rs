@@ -9,10 +9,10 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use cloudloop_bake::ingest::{self, IngestOptions};
 use cloudloop_bake::{attenuation, pipeline};
-use cloudloop_player::render::{
-    self, linear_to_srgb8, Camera, Lighting, RenderScratch, RenderSettings, Volume,
-};
 use cloudloop_player::{Player, PlayerOptions};
+use cloudloop_preview::{
+    self as render, linear_to_srgb8, Camera, Lighting, RenderScratch, RenderSettings, Volume,
+};
 
 use crate::child;
 use crate::limits::{best_of, time};
@@ -30,7 +30,7 @@ fn image_dir() -> Option<PathBuf> {
 fn save(name: &str, rgb8: &[u8]) {
     if let Some(dir) = image_dir() {
         let _ = std::fs::create_dir_all(&dir);
-        let _ = render::write_png(&dir.join(name), SIZE, SIZE, rgb8);
+        let _ = cloudloop_cli::image::write_png(dir.join(name), SIZE, SIZE, rgb8);
     }
 }
 

@@ -1,4 +1,4 @@
-//! Bench inputs from `cloudloop_bake::synth` (the deterministic smoke solver with an orbiting
+//! Bench inputs from `cloudloop_synth` (the deterministic smoke solver with an orbiting
 //! emitter): in memory, or streamed to headerless little-endian f32 `.raw` files
 //! `dir/frame_NNNN.raw` for the bake binary.
 
@@ -6,7 +6,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use cloudloop_bake::synth::{self, SynthOptions};
+use cloudloop_synth::{self as synth, SynthOptions};
 
 /// The solver options used for every bench sequence: defaults, `size`³, `frames` frames.
 pub fn options(size: usize, frames: usize) -> SynthOptions {
@@ -20,7 +20,7 @@ pub fn options(size: usize, frames: usize) -> SynthOptions {
 /// One line saying what the solver simulates.
 pub fn describe(o: &SynthOptions) -> String {
     format!(
-        "cloudloop_bake::synth smoke, emitter orbit period {} frames, {} steps/frame, \
+        "cloudloop_synth smoke, emitter orbit period {} frames, {} steps/frame, \
          {} Jacobi iterations, warm-up {} frames, seed {}",
         o.period,
         o.steps_per_frame,

@@ -32,8 +32,6 @@ pub mod blend;
 pub mod error;
 pub mod player;
 pub mod prefetch;
-#[cfg(feature = "render")]
-pub mod render;
 pub mod schedule;
 
 pub use blend::BlendMode;

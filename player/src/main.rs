@@ -1,7 +1,8 @@
 //! `cloudloop-play`: stream, inspect, verify and export `.cloudloop` packages.
 //!
 //! Thin: argument parsing and file output live in `cli/`, the work in the library.
-//! Errors print `cloudloop-play: error: <message>` and exit 1; usage errors exit 2 (clap).
+//! Errors print `cloudloop-play: error: <message>` and exit 1; usage errors exit 2 (clap); a
+//! closed stdout exits 0 (the reporter of `cloudloop-cli`).
 
 mod cli;
 
@@ -86,34 +87,11 @@ fn main() -> ExitCode {
         Command::Export(a) => &a.package,
         Command::Render(a) => &a.package,
     });
-    let result = match args.command {
+    cloudloop_cli::main("cloudloop-play", || match args.command {
         Command::Stream(a) => cli::stream::run(&a),
         Command::Inspect(a) => cli::inspect::inspect(&a),
         Command::Verify(a) => cli::inspect::verify(&a),
         Command::Export(a) => cli::export::run(&a),
         Command::Render(a) => cli::render::run(&a),
-    };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("cloudloop-play: error: {}", message(&e));
-            ExitCode::from(1)
-        }
-    }
-}
-
-/// The error and its causes, skipping causes whose text the message already contains (the
-/// library errors embed their source's text).
-fn message(e: &anyhow::Error) -> String {
-    let mut msg = String::new();
-    for cause in e.chain() {
-        let t = cause.to_string();
-        if !msg.contains(&t) {
-            if !msg.is_empty() {
-                msg.push_str(": ");
-            }
-            msg.push_str(&t);
-        }
-    }
-    msg
+    })
 }

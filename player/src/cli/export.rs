@@ -1,15 +1,13 @@
 //! `export`: distances (.npy), transitions (.json), one frame channel (.npy), a heatmap (.png).
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
+use cloudloop_cli::image::write_png;
+use cloudloop_cli::npy::{write_npy, zyx};
 use cloudloop_format::{Decoder, Package, TransitionRow, TransitionTable};
 use serde::Serialize;
-
-use super::npy;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ChannelArg {
@@ -60,7 +58,7 @@ pub fn run(a: &ExportArgs) -> Result<ExitCode> {
     let pkg = Package::open(&a.package)?;
     let n = pkg.frames();
     if let Some(out) = &a.distances {
-        npy::write(out, &[n as u64, n as u64], &pkg.distances())?;
+        write_npy(out, &[n as u64, n as u64], &pkg.distances())?;
     }
     if let Some(out) = &a.transitions {
         let t = pkg.transitions();
@@ -71,11 +69,7 @@ pub fn run(a: &ExportArgs) -> Result<ExitCode> {
             in_component: &t.in_component,
             rows: &t.rows,
         };
-        let ctx = || format!("cannot write {}", out.display());
-        let mut w = BufWriter::new(File::create(out).with_context(ctx)?);
-        serde_json::to_writer_pretty(&mut w, &j).with_context(ctx)?;
-        w.write_all(b"\n").with_context(ctx)?;
-        w.flush().with_context(ctx)?;
+        cloudloop_cli::write_json_pretty(out, &j)?;
     }
     if let (Some(f), Some(out)) = (a.frame, &a.out) {
         export_frame(&pkg, f, a.channel, out)?;
@@ -83,7 +77,7 @@ pub fn run(a: &ExportArgs) -> Result<ExitCode> {
     if let Some(out) = &a.heatmap {
         let (size, rgb) = heatmap(&pkg.distances(), n, pkg.transitions())
             .with_context(|| format!("{}: cannot draw a heatmap", a.package.display()))?;
-        write_png(out, size, &rgb)?;
+        write_png(out, size, size, &rgb)?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -106,7 +100,7 @@ fn export_frame(pkg: &Package, f: u32, ch: ChannelArg, out: &Path) -> Result<()>
     pkg.decode_plane(&mut dec, f as usize, c, &mut bytes)?;
     let mut values = vec![0f32; pkg.voxels()];
     cloudloop_player::blend::dequantize(&pkg.meta().channels[c], &bytes, &mut values);
-    npy::write(out, &npy::zyx(pkg.dims()), &values)
+    write_npy(out, &zyx(pkg.dims()), &values)
 }
 
 /// Largest heatmap side in pixels.
@@ -161,17 +155,6 @@ pub fn heatmap(d: &[f64], n: usize, t: &TransitionTable) -> Result<(usize, Vec<u
         }
     }
     Ok((side, rgb))
-}
-
-fn write_png(path: &Path, side: usize, rgb: &[u8]) -> Result<()> {
-    let ctx = || format!("cannot write {}", path.display());
-    let file = BufWriter::new(File::create(path).with_context(ctx)?);
-    let mut enc = png::Encoder::new(file, side as u32, side as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut w = enc.write_header().with_context(ctx)?;
-    w.write_image_data(rgb).with_context(ctx)?;
-    w.finish().with_context(ctx)
 }
 
 #[cfg(test)]

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
+use cloudloop_cli::output::print_stdout;
 use cloudloop_format::{Inspection, Package};
 
 #[derive(Debug, clap::Args)]
@@ -26,9 +27,9 @@ pub fn inspect(a: &InspectArgs) -> Result<ExitCode> {
     let ins = Inspection::of(&pkg);
     if a.json {
         let s = serde_json::to_string_pretty(&ins).context("cannot encode the inspection")?;
-        println!("{s}");
+        print_stdout(&format!("{s}\n"))?;
     } else {
-        print!("{}", ins.to_text());
+        print_stdout(&ins.to_text())?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -41,18 +42,20 @@ pub fn verify(a: &VerifyArgs) -> Result<ExitCode> {
     let rep = pkg.verify()?;
     let name = a.package.display();
     if rep.is_intact() {
-        println!(
-            "{name}: intact, {} sections, {} chunks, {} bytes checked",
+        print_stdout(&format!(
+            "{name}: intact, {} sections, {} chunks, {} bytes checked\n",
             rep.sections_checked, rep.chunks_checked, rep.bytes_checked
-        );
+        ))?;
         return Ok(ExitCode::SUCCESS);
     }
+    let mut text = String::new();
     for d in &rep.damage {
-        println!(
-            "{name}: damaged: {} (bytes {}..{}): {}",
+        text.push_str(&format!(
+            "{name}: damaged: {} (bytes {}..{}): {}\n",
             d.what, d.offset, d.end, d.reason
-        );
+        ));
     }
+    print_stdout(&text)?;
     anyhow::bail!(
         "{name}: {} damaged place(s) ({} sections, {} chunks, {} bytes checked)",
         rep.damage.len(),

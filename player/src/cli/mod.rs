@@ -2,6 +2,5 @@
 
 pub mod export;
 pub mod inspect;
-pub mod npy;
 pub mod render;
 pub mod stream;

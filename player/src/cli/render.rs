@@ -1,15 +1,14 @@
 //! `render`: stream the endless sequence through the preview renderer into PNGs (and a GIF).
 
-use std::fs;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use cloudloop_player::render::{
-    write_png, Camera, GifWriter, Lighting, RenderScratch, RenderSettings, Volume,
-};
+use cloudloop_cli::image::{write_png, GifWriter};
+use cloudloop_cli::{parse_size, parse_vec3};
 use cloudloop_player::{Player, PlayerOptions};
+use cloudloop_preview::{Camera, Lighting, RenderScratch, RenderSettings, Volume};
 
 use super::stream::BlendArg;
 
@@ -19,31 +18,6 @@ pub enum LightingArg {
     Precomputed,
     /// March toward the sun at every sample (the baseline without precomputation).
     Raymarch,
-}
-
-fn parse_size(s: &str) -> Result<(usize, usize), String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("{s:?}: expected WIDTHxHEIGHT, e.g. 256x256"))?;
-    let p = |v: &str| {
-        v.trim()
-            .parse::<usize>()
-            .map_err(|_| format!("{v:?} is not a pixel count"))
-    };
-    Ok((p(w)?, p(h)?))
-}
-
-fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<f32>()
-                .map_err(|_| format!("{p:?} is not a number"))
-        })
-        .collect::<Result<_, _>>()?;
-    v.try_into()
-        .map_err(|_| format!("{s:?}: expected three comma-separated numbers"))
 }
 
 #[derive(Debug, clap::Args)]
@@ -81,10 +55,10 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 0.5)]
     pub step: f32,
     /// Camera position in world units (default: a 3/4 view framing the volume).
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true)]
     pub eye: Option<[f32; 3]>,
     /// Point the camera looks at, world units (default: the volume's centre).
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true)]
     pub target: Option<[f32; 3]>,
     /// Vertical field of view in degrees.
     #[arg(long)]
@@ -130,17 +104,13 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
         exposure: a.exposure,
         ..RenderSettings::default()
     };
-    fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+    cloudloop_cli::create_dir_all(&a.out)?;
     let mut gif = match &a.gif {
         Some(p) => {
             if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                fs::create_dir_all(dir)
-                    .with_context(|| format!("cannot create {}", dir.display()))?;
+                cloudloop_cli::create_dir_all(dir)?;
             }
-            Some(
-                GifWriter::create(p, width, height, (100 / a.fps).max(1))
-                    .with_context(|| format!("cannot create {}", p.display()))?,
-            )
+            Some(GifWriter::create(p, width, height, (100 / a.fps).max(1))?)
         }
         None => None,
     };
@@ -178,16 +148,16 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
         let t = Instant::now();
         if !a.no_png {
             let p = a.out.join(format!("frame_{l:06}.png"));
-            write_png(&p, width, height, &rgb)
-                .with_context(|| format!("cannot write {}", p.display()))?;
+            write_png(&p, width, height, &rgb)?;
         }
-        if let Some(g) = &mut gif {
-            g.add_frame(&rgb).context("cannot write the GIF")?;
+        if let (Some(g), Some(p)) = (&mut gif, &a.gif) {
+            g.add_frame(&rgb)
+                .with_context(|| format!("cannot write {}", p.display()))?;
         }
         t_write += t.elapsed();
     }
     if let Some(g) = gif {
-        g.finish().context("cannot finish the GIF")?;
+        g.commit()?;
     }
     let n = a.frames.max(1) as f64;
     let ms = |d: Duration| d.as_secs_f64() * 1e3 / n;

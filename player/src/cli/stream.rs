@@ -1,15 +1,14 @@
 //! `stream`: N output frames to a trace, files, and/or stdout.
 
-use std::fs::{self, File};
-use std::io::{BufWriter, ErrorKind, Write};
-use std::path::{Path, PathBuf};
+use std::io::{ErrorKind, Write};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use cloudloop_cli::npy::{write_npy, zyx};
+use cloudloop_cli::{write_file, OutputFile};
 use cloudloop_player::{BlendMode, FrameView, Player, PlayerOptions};
-
-use super::npy;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BlendArg {
@@ -73,32 +72,33 @@ pub struct StreamArgs {
 }
 
 struct Outputs {
-    trace: Option<(PathBuf, BufWriter<File>)>,
+    trace: Option<OutputFile>,
     dir: Option<(PathBuf, OutFormat)>,
     f32buf: Vec<f32>,
 }
 
 impl Outputs {
     fn write(&mut self, f: &FrameView<'_>) -> Result<()> {
-        if let Some((path, w)) = &mut self.trace {
-            let ctx = || format!("cannot write {}", path.display());
-            serde_json::to_writer(&mut *w, &f.spec).with_context(ctx)?;
-            w.write_all(b"\n").with_context(ctx)?;
+        if let Some(w) = &mut self.trace {
+            let written = serde_json::to_writer(&mut *w, &f.spec)
+                .map_err(std::io::Error::from)
+                .and_then(|()| w.write_all(b"\n"));
+            written.with_context(|| format!("cannot write {}", w.path().display()))?;
         }
         if let Some((dir, format)) = &self.dir {
             let l = f.spec.frame;
             match format {
                 OutFormat::Npy => {
-                    let shape = npy::zyx(f.dims);
+                    let shape = zyx(f.dims);
                     self.f32buf.resize(f.voxels(), 0.0);
                     f.density_f32(&mut self.f32buf)?;
-                    npy::write(
+                    write_npy(
                         &dir.join(format!("density_{l:06}.npy")),
                         &shape,
                         &self.f32buf,
                     )?;
                     f.attenuation_f32(&mut self.f32buf)?;
-                    npy::write(
+                    write_npy(
                         &dir.join(format!("attenuation_{l:06}.npy")),
                         &shape,
                         &self.f32buf,
@@ -112,10 +112,6 @@ impl Outputs {
         }
         Ok(())
     }
-}
-
-fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
 }
 
 pub fn run(a: &StreamArgs) -> Result<ExitCode> {
@@ -137,15 +133,9 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
             s.start()
         );
     }
-    let trace = match &a.trace {
-        Some(p) => {
-            let f = File::create(p).with_context(|| format!("cannot create {}", p.display()))?;
-            Some((p.clone(), BufWriter::new(f)))
-        }
-        None => None,
-    };
+    let trace = a.trace.as_ref().map(OutputFile::create).transpose()?;
     if let Some(dir) = &a.out {
-        fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        cloudloop_cli::create_dir_all(dir)?;
     }
     let mut out = Outputs {
         trace,
@@ -183,9 +173,8 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
             _ => {}
         }
     }
-    if let Some((p, w)) = &mut out.trace {
-        w.flush()
-            .with_context(|| format!("cannot write {}", p.display()))?;
+    if let Some(w) = out.trace.take() {
+        w.commit()?;
     }
     let secs = t0.elapsed().as_secs_f64();
     eprintln!(

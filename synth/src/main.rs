@@ -1,12 +1,14 @@
 //! `cloudloop-synth`: writes a deterministic simulated cloud sequence as `.npy` frames
-//! (float32, C order, shape `(nz, ny, nx)`, x fastest) named `frame_0000.npy`, ...
+//! (float32, C order, shape `(nz, ny, nx)`, x fastest) named `frame_0000.npy`, ..., each written
+//! atomically. Errors: `cloudloop-synth: error: ...`, exit 1 (usage errors 2).
 #![forbid(unsafe_code)]
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Parser;
-use cloudloop_bake::synth::{generate, SynthOptions};
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use cloudloop_cli::npy::{write_npy, zyx};
+use cloudloop_synth::{generate, SynthOptions};
+use std::path::PathBuf;
+use std::process::ExitCode;
 use std::time::Instant;
 
 /// Generate a loopable simulated smoke/cloud sequence (an orbiting emitter).
@@ -45,28 +47,10 @@ struct Args {
     quiet: bool,
 }
 
-fn write_npy(path: &Path, dims: [usize; 3], data: &[f32]) -> Result<()> {
-    use npyz::WriterBuilder;
-    let file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut buf = BufWriter::new(file);
-    let mut w = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(&[dims[2] as u64, dims[1] as u64, dims[0] as u64])
-        .writer(&mut buf)
-        .begin_nd()
-        .with_context(|| format!("writing {}", path.display()))?;
-    w.extend(data.iter().copied())
-        .with_context(|| format!("writing {}", path.display()))?;
-    w.finish()
-        .with_context(|| format!("writing {}", path.display()))?;
-    buf.flush()
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
-}
-
-fn main() -> Result<()> {
-    run(Args::parse())
+fn main() -> ExitCode {
+    cloudloop_cli::main("cloudloop-synth", || {
+        run(Args::parse()).map(|()| ExitCode::SUCCESS)
+    })
 }
 
 fn run(args: Args) -> Result<()> {
@@ -85,8 +69,7 @@ fn run(args: Args) -> Result<()> {
         ..defaults
     };
     opts.validate()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating output folder {}", args.out.display()))?;
+    cloudloop_cli::create_dir_all(&args.out)?;
     let dims = opts.dims();
     let start = Instant::now();
     if !args.quiet {
@@ -101,7 +84,7 @@ fn run(args: Args) -> Result<()> {
     }
     generate(&opts, |i, frame| -> Result<()> {
         let path = args.out.join(format!("frame_{i:04}.npy"));
-        write_npy(&path, dims, frame)?;
+        write_npy(&path, &zyx(dims), frame)?;
         if !args.quiet {
             eprintln!(
                 "  {} ({:.1} s)",
@@ -124,22 +107,6 @@ fn run(args: Args) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn npy_frames_are_zyx_c_order_float32() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("frame_0000.npy");
-        let dims = [4, 3, 2];
-        let data: Vec<f32> = (0..24).map(|i| i as f32 * 0.5).collect();
-        write_npy(&path, dims, &data).unwrap();
-        let bytes = std::fs::read(&path).unwrap();
-        let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
-        assert_eq!(npy.shape(), &[2, 3, 4]);
-        assert_eq!(npy.order(), npyz::Order::C);
-        assert_eq!(npy.dtype(), npyz::DType::Plain("<f4".parse().unwrap()));
-        let back: Vec<f32> = npy.into_vec().unwrap();
-        assert_eq!(back, data);
-    }
 
     #[test]
     fn cli_writes_numbered_frames() {

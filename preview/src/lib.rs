@@ -1,0 +1,73 @@
+//! cloudloop-preview: the preview renderer, single scattering of sunlight in a density volume.
+//!
+//! Everything works on plain slices; the grid conventions (index space, trilinear sampling, the
+//! support box, ray–box clipping) are those of [`cloudloop_format::grid`], used here. The volume is a dense `f32` grid, x fastest
+//! (`idx = x + nx * (y + ny * z)`), z up. Inside the renderer all marching happens in
+//! **index space**: voxel `(x, y, z)` has its centre at `(x, y, z)`, density is trilinear
+//! between centres and 0 outside the grid, so its support is the box `[-1, n]` per axis.
+//! Step lengths, the extinction coefficient `K` and the sun direction are in index units, the
+//! same convention as the bake's attenuation (`tau(p) = K ∫ rho(p + t s) dt`, `t` in voxel
+//! lengths). The [`Camera`] lives in world units, `world = index * voxel_size`, so anisotropic
+//! voxels show the box with its true proportions.
+//!
+//! Along each camera ray, for samples `t_k = t0 + (k + 1/2) Δ` (Δ = [`RenderSettings::step`]):
+//!
+//! ```text
+//! σ = K ρ(p),  a = 1 - exp(-σ Δ)
+//! C += T · a · albedo · (sun_color · phase_HG(s · d) · L(p) + ambient)
+//! T *= 1 - a                          (stop when T < 1e-3)
+//! C += T · sky(d)                     (at the end of the ray)
+//! ```
+//!
+//! `a` is the exact in-segment extinction, so for small `σΔ` the in-scattered term is
+//! `sun_color · phase · albedo · K ρ · L · T · Δ`. `L(p)` is the sun's attenuation
+//! `exp(-tau(p))`: trilinear from a precomputed per-voxel field ([`Lighting::Precomputed`],
+//! clamped to the edge voxels outside the grid), or marched toward the sun at every sample
+//! ([`Lighting::Raymarch`], the baseline "without precomputation").
+//!
+//! Speed: rows in parallel (rayon), empty-space skipping with a per-brick (8³) maximum of
+//! the density ([`BrickMap`], rebuilt per frame into reused storage), early ray termination,
+//! no allocation per ray.
+//!
+//! Modules: [`camera`] (the pinhole camera and the default framing), [`settings`] (image size,
+//! optical parameters, lighting, the volume), [`bricks`] (empty-space skipping), [`march`] (the
+//! camera and light marches, [`RenderScratch`]), [`image`] (sRGB encoding and PSNR). Image
+//! *files* (PNG, GIF) are written by the binaries through `cloudloop-cli`.
+//!
+//! The crate depends on `cloudloop-format` (grid geometry), `glam`, `rayon` and `thiserror`: no
+//! bake, no player, no image encoder.
+#![forbid(unsafe_code)]
+
+pub mod bricks;
+pub mod camera;
+pub mod image;
+pub mod march;
+pub mod settings;
+
+pub use bricks::{BrickMap, BRICK};
+pub use camera::Camera;
+pub use image::{linear_to_srgb8, psnr, PsnrSample};
+pub use march::{phase_hg, render, render_linear, RenderScratch, MIN_TRANSMITTANCE};
+pub use settings::{Lighting, RenderSettings, Volume};
+
+/// Errors of the renderer and of [`psnr`].
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RenderError {
+    /// A buffer has the wrong length.
+    #[error("{what}: expected {expected} values, got {got}")]
+    BufferSize {
+        /// Which buffer.
+        what: &'static str,
+        /// The length it must have.
+        expected: usize,
+        /// The length it has.
+        got: usize,
+    },
+    /// A setting is out of range.
+    #[error("invalid render settings: {0}")]
+    InvalidSettings(String),
+    /// The camera is degenerate.
+    #[error("invalid camera: {0}")]
+    InvalidCamera(String),
+}

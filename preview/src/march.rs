@@ -1,0 +1,743 @@
+//! The marches: camera rays through the volume (single scattering, early termination, brick
+//! skipping) and, for [`Lighting::Raymarch`], a light march toward the sun at every sample.
+//! See the crate docs for the equations.
+
+use cloudloop_format::grid;
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::bricks::{BrickMap, BRICK};
+use crate::camera::Camera;
+use crate::image::linear_to_srgb8;
+use crate::settings::{Lighting, RenderSettings, Volume};
+use crate::RenderError;
+
+/// Camera rays stop once the transmittance falls below this.
+pub const MIN_TRANSMITTANCE: f32 = 1e-3;
+
+/// Light marches ([`Lighting::Raymarch`]) stop once the optical depth exceeds this
+/// (`exp(-9.2) ≈ 1e-4`).
+const MAX_LIGHT_DEPTH: f32 = 9.2;
+
+/// Reusable per-frame state of the renderer (the brick map), so rendering a sequence does not
+/// reallocate.
+#[derive(Debug, Clone, Default)]
+pub struct RenderScratch {
+    /// The empty-space-skipping map of the last rendered frame.
+    pub bricks: BrickMap,
+}
+
+impl RenderScratch {
+    /// Empty scratch.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Renders linear RGB (`width * height * 3` values, rows top to bottom) into `out`.
+    pub fn render_linear(
+        &mut self,
+        volume: Volume<'_>,
+        camera: &Camera,
+        lighting: Lighting<'_>,
+        settings: &RenderSettings,
+        out: &mut [f32],
+    ) -> Result<(), RenderError> {
+        let kernel = self.prepare(volume, camera, lighting, settings, out.len())?;
+        let w = settings.width;
+        out.par_chunks_mut(w * 3).enumerate().for_each(|(py, row)| {
+            for px in 0..w {
+                let c = kernel.pixel(px, py);
+                row[3 * px..3 * px + 3].copy_from_slice(&c.to_array());
+            }
+        });
+        Ok(())
+    }
+
+    /// Renders 8-bit sRGB (`width * height * 3` bytes, rows top to bottom) into `out`:
+    /// `srgb(clamp(exposure * linear, 0, 1))`.
+    pub fn render(
+        &mut self,
+        volume: Volume<'_>,
+        camera: &Camera,
+        lighting: Lighting<'_>,
+        settings: &RenderSettings,
+        out: &mut [u8],
+    ) -> Result<(), RenderError> {
+        let kernel = self.prepare(volume, camera, lighting, settings, out.len())?;
+        let w = settings.width;
+        let exposure = settings.exposure;
+        out.par_chunks_mut(w * 3).enumerate().for_each(|(py, row)| {
+            for px in 0..w {
+                let c = kernel.pixel(px, py) * exposure;
+                for k in 0..3 {
+                    row[3 * px + k] = linear_to_srgb8(c[k]);
+                }
+            }
+        });
+        Ok(())
+    }
+
+    fn prepare<'a>(
+        &'a mut self,
+        volume: Volume<'a>,
+        camera: &Camera,
+        lighting: Lighting<'a>,
+        settings: &'a RenderSettings,
+        out_len: usize,
+    ) -> Result<Kernel<'a>, RenderError> {
+        let cells = volume.validate()?;
+        settings.validate()?;
+        let expected = settings.width * settings.height * 3;
+        if out_len != expected {
+            return Err(RenderError::BufferSize {
+                what: "output image",
+                expected,
+                got: out_len,
+            });
+        }
+        let light = match lighting {
+            Lighting::Precomputed(l) => {
+                if l.len() != cells {
+                    return Err(RenderError::BufferSize {
+                        what: "precomputed attenuation",
+                        expected: cells,
+                        got: l.len(),
+                    });
+                }
+                Light::Precomputed(l)
+            }
+            Lighting::Raymarch { step } => {
+                if !(step.is_finite() && step >= 0.01) {
+                    return Err(RenderError::InvalidSettings(format!(
+                        "light-march step {step} must be a number >= 0.01"
+                    )));
+                }
+                Light::Raymarch(step)
+            }
+        };
+        let eye = Vec3::from_array(camera.eye);
+        let target = Vec3::from_array(camera.target);
+        let up = Vec3::from_array(camera.up);
+        if !(eye.is_finite() && target.is_finite() && up.is_finite()) {
+            return Err(RenderError::InvalidCamera(format!(
+                "{camera:?} is not finite"
+            )));
+        }
+        let forward = (target - eye).normalize_or_zero();
+        let right = forward.cross(up).normalize_or_zero();
+        if forward == Vec3::ZERO || right == Vec3::ZERO {
+            return Err(RenderError::InvalidCamera(format!(
+                "{camera:?}: eye equals target or up is parallel to the view direction"
+            )));
+        }
+        if !(camera.fov_y_deg > 0.1 && camera.fov_y_deg < 179.0) {
+            return Err(RenderError::InvalidCamera(format!(
+                "field of view {} must be in (0.1, 179) degrees",
+                camera.fov_y_deg
+            )));
+        }
+        self.bricks.build(volume.density, volume.dims)?;
+        let vs = Vec3::new(
+            volume.voxel_size[0] as f32,
+            volume.voxel_size[1] as f32,
+            volume.voxel_size[2] as f32,
+        );
+        let tan_half = (0.5 * camera.fov_y_deg.to_radians()).tan();
+        let (lo, hi) = grid::support(volume.dims);
+        Ok(Kernel {
+            density: volume.density,
+            dims: volume.dims,
+            bricks: &self.bricks,
+            light,
+            settings,
+            sun: Vec3::from_array(settings.sun_direction).normalize(),
+            eye: eye / vs,
+            inv_vs: Vec3::ONE / vs,
+            forward,
+            right: right * tan_half * settings.width as f32 / settings.height as f32,
+            up: right.cross(forward) * tan_half,
+            lo: Vec3::from_array(lo),
+            hi: Vec3::from_array(hi),
+            sun_color: Vec3::from_array(settings.sun_color),
+            ambient: Vec3::from_array(settings.ambient),
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Light<'a> {
+    Precomputed(&'a [f32]),
+    Raymarch(f32),
+}
+
+/// Everything one pixel needs, validated.
+#[derive(Debug)]
+struct Kernel<'a> {
+    density: &'a [f32],
+    dims: [usize; 3],
+    bricks: &'a BrickMap,
+    light: Light<'a>,
+    settings: &'a RenderSettings,
+    /// Unit vector toward the sun, index space.
+    sun: Vec3,
+    /// Eye in index space.
+    eye: Vec3,
+    inv_vs: Vec3,
+    /// World-space camera basis; `right` and `up` are scaled to the image-plane half extents.
+    forward: Vec3,
+    right: Vec3,
+    up: Vec3,
+    /// Density support box in index space.
+    lo: Vec3,
+    hi: Vec3,
+    sun_color: Vec3,
+    ambient: Vec3,
+}
+
+/// Henyey–Greenstein phase function `(1 - g²) / (4π (1 + g² - 2 g cos θ)^{3/2})`.
+pub fn phase_hg(cos_theta: f32, g: f32) -> f32 {
+    let denom = (1.0 + g * g - 2.0 * g * cos_theta).max(1e-12);
+    (1.0 - g * g) / (4.0 * std::f32::consts::PI * denom * denom.sqrt())
+}
+
+impl Kernel<'_> {
+    #[inline]
+    fn density_at(&self, p: Vec3) -> f32 {
+        // max(.., 0) also maps NaN to 0.
+        grid::sample_trilinear(self.density, self.dims, p.to_array()).max(0.0)
+    }
+
+    /// Visits the samples `t_k = t0 + (k + 1/2) step < t1` of the ray `o + t d` that have
+    /// nonzero density, skipping empty bricks; `f(p, rho)` returns `false` to stop.
+    #[inline]
+    fn march(
+        &self,
+        o: Vec3,
+        d: Vec3,
+        t0: f32,
+        t1: f32,
+        step: f32,
+        mut f: impl FnMut(Vec3, f32) -> bool,
+    ) {
+        let inv_d = Vec3::new(safe_inv(d.x), safe_inv(d.y), safe_inv(d.z));
+        let b = BRICK as f32;
+        let mut k: u64 = 0;
+        loop {
+            let t = t0 + (k as f32 + 0.5) * step;
+            if t >= t1 {
+                break;
+            }
+            let p = o + d * t;
+            let brick = self.bricks.brick_of(p);
+            if self.bricks.value(brick) <= 0.0 {
+                // Leave the brick: the farthest t still inside its box along the ray.
+                let mut exit = f32::INFINITY;
+                for a in 0..3 {
+                    let lo = -1.0 + b * brick[a] as f32;
+                    let bound = if d[a] > 0.0 {
+                        lo + b
+                    } else if d[a] < 0.0 {
+                        lo
+                    } else {
+                        continue;
+                    };
+                    exit = exit.min((bound - o[a]) * inv_d[a]);
+                }
+                if !exit.is_finite() {
+                    break;
+                }
+                let next = ((exit - t0) / step - 0.5).floor() + 1.0;
+                k = if next > k as f32 { next as u64 } else { k + 1 };
+                continue;
+            }
+            let rho = self.density_at(p);
+            if rho > 0.0 && !f(p, rho) {
+                break;
+            }
+            k += 1;
+        }
+    }
+
+    /// Sun attenuation at `p`.
+    #[inline]
+    fn light_at(&self, p: Vec3) -> f32 {
+        match self.light {
+            Light::Precomputed(l) => grid::sample_trilinear_clamped(l, self.dims, p.to_array()),
+            Light::Raymarch(step) => {
+                let Some((_, t1)) = ray_box(p, self.sun, self.lo, self.hi) else {
+                    return 1.0;
+                };
+                let k = self.settings.extinction;
+                let mut tau = 0.0f32;
+                self.march(p, self.sun, 0.0, t1, step, |_, rho| {
+                    tau += k * rho * step;
+                    tau < MAX_LIGHT_DEPTH
+                });
+                (-tau).exp()
+            }
+        }
+    }
+
+    fn pixel(&self, px: usize, py: usize) -> Vec3 {
+        let s = self.settings;
+        let x = 2.0 * (px as f32 + 0.5) / s.width as f32 - 1.0;
+        let y = 1.0 - 2.0 * (py as f32 + 0.5) / s.height as f32;
+        let dir_world = (self.forward + self.right * x + self.up * y).normalize();
+        let sky = Vec3::from_array(s.sky(dir_world.to_array()));
+        let d = (dir_world * self.inv_vs).normalize();
+        let Some((t0, t1)) = ray_box(self.eye, d, self.lo, self.hi) else {
+            return sky;
+        };
+        let phase = phase_hg(d.dot(self.sun), s.hg_g);
+        let sun = self.sun_color * phase;
+        let (k, albedo, step) = (s.extinction, s.albedo, s.step);
+        let mut trans = 1.0f32;
+        let mut color = Vec3::ZERO;
+        self.march(self.eye, d, t0, t1, step, |p, rho| {
+            let a = 1.0 - (-k * rho * step).exp();
+            let l = self.light_at(p);
+            color += (sun * l + self.ambient) * (trans * a * albedo);
+            trans *= 1.0 - a;
+            trans >= MIN_TRANSMITTANCE
+        });
+        color + sky * trans
+    }
+}
+
+/// [`grid::ray_box`] on `glam` vectors.
+#[inline]
+fn ray_box(o: Vec3, d: Vec3, lo: Vec3, hi: Vec3) -> Option<(f32, f32)> {
+    grid::ray_box(o.to_array(), d.to_array(), lo.to_array(), hi.to_array())
+}
+
+#[inline]
+fn safe_inv(v: f32) -> f32 {
+    if v == 0.0 {
+        f32::INFINITY
+    } else {
+        1.0 / v
+    }
+}
+
+/// Renders 8-bit sRGB into `out_rgb8` (`width * height * 3` bytes, rows top to bottom).
+/// Allocates a fresh [`RenderScratch`]; use [`RenderScratch::render`] for sequences.
+pub fn render(
+    density: &[f32],
+    dims: [usize; 3],
+    voxel_size: [f64; 3],
+    camera: &Camera,
+    lighting: Lighting<'_>,
+    settings: &RenderSettings,
+    out_rgb8: &mut [u8],
+) -> Result<(), RenderError> {
+    RenderScratch::new().render(
+        Volume {
+            density,
+            dims,
+            voxel_size,
+        },
+        camera,
+        lighting,
+        settings,
+        out_rgb8,
+    )
+}
+
+/// Renders linear RGB into `out_rgb` (`width * height * 3` values, rows top to bottom).
+/// Allocates a fresh [`RenderScratch`]; use [`RenderScratch::render_linear`] for sequences.
+pub fn render_linear(
+    density: &[f32],
+    dims: [usize; 3],
+    voxel_size: [f64; 3],
+    camera: &Camera,
+    lighting: Lighting<'_>,
+    settings: &RenderSettings,
+    out_rgb: &mut [f32],
+) -> Result<(), RenderError> {
+    RenderScratch::new().render_linear(
+        Volume {
+            density,
+            dims,
+            voxel_size,
+        },
+        camera,
+        lighting,
+        settings,
+        out_rgb,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image::psnr;
+    use crate::render;
+    use crate::settings::normalize3;
+
+    /// A uniform-density ball of radius `r` (smooth over one voxel at the rim) in an `n³` grid.
+    fn ball(n: usize, r: f32, rho: f32) -> Vec<f32> {
+        let c = (n as f32 - 1.0) * 0.5;
+        let mut v = vec![0.0; n * n * n];
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    let d = Vec3::new(x as f32 - c, y as f32 - c, z as f32 - c).length();
+                    v[x + n * (y + n * z)] = rho * (r + 0.5 - d).clamp(0.0, 1.0);
+                }
+            }
+        }
+        v
+    }
+
+    /// Brute-force reference, independent of the renderer: trilinear density (0 outside),
+    /// marched toward the sun from each voxel centre with a fine step until the grid's
+    /// support box is left; `L = exp(-K tau)`.
+    fn attenuation_reference(
+        rho: &[f32],
+        dims: [usize; 3],
+        sun: [f32; 3],
+        k: f32,
+        step: f32,
+    ) -> Vec<f32> {
+        let [nx, ny, nz] = dims;
+        let at = |p: [f64; 3]| -> f64 {
+            let mut acc = 0.0;
+            let f = [p[0].floor(), p[1].floor(), p[2].floor()];
+            for c in 0..8 {
+                let mut w = 1.0;
+                let mut idx = [0i64; 3];
+                for a in 0..3 {
+                    let bit = (c >> a) & 1;
+                    let t = p[a] - f[a];
+                    w *= if bit == 1 { t } else { 1.0 - t };
+                    idx[a] = f[a] as i64 + bit as i64;
+                }
+                if (0..3).all(|a| idx[a] >= 0 && idx[a] < dims[a] as i64) {
+                    let i = idx[0] as usize + nx * (idx[1] as usize + ny * idx[2] as usize);
+                    acc += w * f64::from(rho[i]);
+                }
+            }
+            acc
+        };
+        let s = Vec3::from_array(sun).normalize();
+        let s = [f64::from(s.x), f64::from(s.y), f64::from(s.z)];
+        let step = f64::from(step);
+        let mut out = vec![0.0; nx * ny * nz];
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let mut tau = 0.0;
+                    let mut t = 0.5 * step;
+                    loop {
+                        let p = [
+                            x as f64 + t * s[0],
+                            y as f64 + t * s[1],
+                            z as f64 + t * s[2],
+                        ];
+                        if (0..3).any(|a| p[a] <= -1.0 || p[a] >= dims[a] as f64) {
+                            break;
+                        }
+                        tau += at(p) * step;
+                        t += step;
+                    }
+                    out[x + nx * (y + ny * z)] = (-f64::from(k) * tau).exp() as f32;
+                }
+            }
+        }
+        out
+    }
+
+    fn side_camera(n: usize) -> Camera {
+        let c = (n as f32 - 1.0) * 0.5;
+        Camera {
+            eye: [c, c - 3.0 * n as f32, c],
+            target: [c, c, c],
+            up: [0.0, 0.0, 1.0],
+            fov_y_deg: 30.0,
+        }
+    }
+
+    #[test]
+    fn ball_lit_from_plus_x_is_brighter_on_the_plus_x_side() {
+        let n = 32;
+        let rho = ball(n, 10.0, 1.0);
+        let settings = RenderSettings {
+            width: 64,
+            height: 64,
+            sun_direction: [1.0, 0.0, 0.0],
+            hg_g: 0.0,
+            ambient: [0.0; 3],
+            sky_top: [0.0; 3],
+            sky_horizon: [0.0; 3],
+            extinction: 0.3,
+            ..RenderSettings::default()
+        };
+        let cam = side_camera(n);
+        let mut img = vec![0.0f32; 64 * 64 * 3];
+        render_linear(
+            &rho,
+            [n; 3],
+            [1.0; 3],
+            &cam,
+            Lighting::Raymarch { step: 0.5 },
+            &settings,
+            &mut img,
+        )
+        .unwrap();
+        // Camera on -y looking +y, up z: image right is +x.
+        let (mut left, mut right) = (0.0f64, 0.0f64);
+        for py in 0..64 {
+            for px in 0..64 {
+                let v = f64::from(img[3 * (px + 64 * py)]);
+                if px < 32 {
+                    left += v;
+                } else {
+                    right += v;
+                }
+            }
+        }
+        assert!(right > 3.0 * left, "right {right} left {left}");
+        assert!(left > 0.0);
+    }
+
+    #[test]
+    fn precomputed_matches_raymarch() {
+        let n = 32;
+        let rho = ball(n, 10.0, 0.8);
+        let sun = normalize3([0.7, -0.3, 0.6]);
+        let settings = RenderSettings {
+            width: 96,
+            height: 96,
+            sun_direction: sun,
+            extinction: 0.3,
+            ..RenderSettings::default()
+        };
+        let l = attenuation_reference(&rho, [n; 3], sun, settings.extinction, 0.05);
+        let cam = Camera::framing([n; 3], [1.0; 3]);
+        let mut a = vec![0.0f32; 96 * 96 * 3];
+        let mut b = vec![0.0f32; 96 * 96 * 3];
+        let mut scratch = RenderScratch::new();
+        let vol = Volume {
+            density: &rho,
+            dims: [n; 3],
+            voxel_size: [1.0; 3],
+        };
+        scratch
+            .render_linear(vol, &cam, Lighting::Precomputed(&l), &settings, &mut a)
+            .unwrap();
+        scratch
+            .render_linear(
+                vol,
+                &cam,
+                Lighting::Raymarch { step: 0.5 },
+                &settings,
+                &mut b,
+            )
+            .unwrap();
+        let p = psnr(&a, &b).unwrap();
+        println!("precomputed vs raymarch {p} dB");
+        assert!(p >= 35.0, "psnr {p} dB");
+        // And the lighting matters: fully lit (L = 1) is clearly different.
+        let ones = vec![1.0f32; rho.len()];
+        scratch
+            .render_linear(vol, &cam, Lighting::Precomputed(&ones), &settings, &mut a)
+            .unwrap();
+        let p1 = psnr(&a, &b).unwrap();
+        assert!(p1 < 35.0, "unshadowed psnr {p1} dB");
+    }
+
+    #[test]
+    fn empty_space_skipping_changes_nothing() {
+        // A small blob in a big empty grid: compare against a brick map that marks every
+        // brick occupied (no skipping).
+        let n = 40;
+        let mut rho = vec![0.0f32; n * n * n];
+        for z in 5..12 {
+            for y in 20..30 {
+                for x in 28..36 {
+                    rho[x + n * (y + n * z)] = 0.5;
+                }
+            }
+        }
+        let settings = RenderSettings {
+            width: 48,
+            height: 40,
+            ..RenderSettings::default()
+        };
+        let cam = Camera::framing([n; 3], [1.0; 3]);
+        let vol = Volume {
+            density: &rho,
+            dims: [n; 3],
+            voxel_size: [1.0; 3],
+        };
+        let mut fast = vec![0.0f32; 48 * 40 * 3];
+        let mut scratch = RenderScratch::new();
+        scratch
+            .render_linear(
+                vol,
+                &cam,
+                Lighting::Raymarch { step: 0.5 },
+                &settings,
+                &mut fast,
+            )
+            .unwrap();
+        assert!(scratch.bricks.maxima().contains(&0.0));
+        let mut full = scratch.bricks.clone();
+        full.max.iter_mut().for_each(|m| *m = 1.0);
+        let kernel = Kernel {
+            bricks: &full,
+            ..scratch
+                .prepare(
+                    vol,
+                    &cam,
+                    Lighting::Raymarch { step: 0.5 },
+                    &settings,
+                    fast.len(),
+                )
+                .unwrap()
+        };
+        let mut max_diff = 0.0f32;
+        let mut lit = 0;
+        for py in 0..40 {
+            for px in 0..48 {
+                let c = kernel.pixel(px, py);
+                let sky = Vec3::from_array(
+                    settings.sky(
+                        (kernel.forward
+                            + kernel.right * (2.0 * (px as f32 + 0.5) / 48.0 - 1.0)
+                            + kernel.up * (1.0 - 2.0 * (py as f32 + 0.5) / 40.0))
+                            .normalize()
+                            .to_array(),
+                    ),
+                );
+                if (c - sky).abs().max_element() > 1e-3 {
+                    lit += 1;
+                }
+                for k in 0..3 {
+                    max_diff = max_diff.max((c[k] - fast[3 * (px + 48 * py) + k]).abs());
+                }
+            }
+        }
+        assert!(lit > 20, "the blob covers {lit} pixels");
+        assert!(max_diff < 1e-5, "max diff {max_diff}");
+    }
+
+    #[test]
+    fn background_is_the_sky_gradient() {
+        let n = 16;
+        let rho = ball(n, 5.0, 1.0);
+        let settings = RenderSettings {
+            width: 40,
+            height: 30,
+            ..RenderSettings::default()
+        };
+        // Look far to the side of the volume: nothing hits it.
+        let cam = Camera {
+            eye: [0.0, -50.0, 8.0],
+            target: [-100.0, -50.0, 30.0],
+            up: [0.0, 0.0, 1.0],
+            fov_y_deg: 40.0,
+        };
+        let mut img = vec![0.0f32; 40 * 30 * 3];
+        render_linear(
+            &rho,
+            [n; 3],
+            [1.0; 3],
+            &cam,
+            Lighting::Raymarch { step: 0.5 },
+            &settings,
+            &mut img,
+        )
+        .unwrap();
+        // Independent construction of the view direction of pixel (px, py).
+        let f = Vec3::new(-100.0, 0.0, 22.0).normalize();
+        let r = f.cross(Vec3::Z).normalize();
+        let u = r.cross(f);
+        let th = (20.0f32).to_radians().tan();
+        for (px, py) in [(0, 0), (39, 0), (20, 15), (5, 29), (39, 29)] {
+            let x = (2.0 * (px as f32 + 0.5) / 40.0 - 1.0) * th * 40.0 / 30.0;
+            let y = (1.0 - 2.0 * (py as f32 + 0.5) / 30.0) * th;
+            let d = (f + r * x + u * y).normalize();
+            let h = d.z.max(0.0).sqrt();
+            for k in 0..3 {
+                let want =
+                    settings.sky_horizon[k] + (settings.sky_top[k] - settings.sky_horizon[k]) * h;
+                let got = img[3 * (px + 40 * py) + k];
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "pixel ({px},{py}) {got} vs {want}"
+                );
+            }
+        }
+        // Rows higher in the image see more of the blue top colour (gradient, not constant).
+        assert!(img[2] > img[3 * 40 * 29 + 2] || img[0] < img[3 * 40 * 29]);
+    }
+
+    #[test]
+    fn bad_buffers_are_errors() {
+        let n = 8;
+        let rho = vec![0.1f32; n * n * n];
+        let settings = RenderSettings {
+            width: 8,
+            height: 4,
+            ..RenderSettings::default()
+        };
+        let cam = Camera::framing([n; 3], [1.0; 3]);
+        let ok = Lighting::Raymarch { step: 0.5 };
+        let mut small = vec![0u8; 8 * 4 * 3 - 1];
+        assert!(matches!(
+            render(&rho, [n; 3], [1.0; 3], &cam, ok, &settings, &mut small),
+            Err(RenderError::BufferSize { .. })
+        ));
+        let mut out = vec![0u8; 8 * 4 * 3];
+        assert!(matches!(
+            render(&rho[1..], [n; 3], [1.0; 3], &cam, ok, &settings, &mut out),
+            Err(RenderError::BufferSize { .. })
+        ));
+        let short_l = vec![1.0f32; 10];
+        assert!(matches!(
+            render(
+                &rho,
+                [n; 3],
+                [1.0; 3],
+                &cam,
+                Lighting::Precomputed(&short_l),
+                &settings,
+                &mut out
+            ),
+            Err(RenderError::BufferSize { .. })
+        ));
+        let degenerate = Camera {
+            target: cam.eye,
+            ..cam
+        };
+        assert!(matches!(
+            render(&rho, [n; 3], [1.0; 3], &degenerate, ok, &settings, &mut out),
+            Err(RenderError::InvalidCamera(_))
+        ));
+        let zero_step = RenderSettings {
+            step: 0.0,
+            ..settings.clone()
+        };
+        assert!(render(&rho, [n; 3], [1.0; 3], &cam, ok, &zero_step, &mut out).is_err());
+        assert!(render(&rho, [n; 3], [1.0; 3], &cam, ok, &settings, &mut out).is_ok());
+        assert!(psnr(&out[..3], &out[..4]).is_err());
+    }
+
+    #[test]
+    fn phase_function_normalised() {
+        for g in [-0.5f32, 0.0, 0.3, 0.8] {
+            // ∫ p dω = 2π ∫_{-1}^{1} p(μ) dμ = 1
+            let m = 20000;
+            let integral: f64 = (0..m)
+                .map(|i| {
+                    let mu = -1.0 + 2.0 * (i as f64 + 0.5) / m as f64;
+                    f64::from(phase_hg(mu as f32, g)) * 2.0 / m as f64
+                })
+                .sum::<f64>()
+                * 2.0
+                * std::f64::consts::PI;
+            assert!((integral - 1.0).abs() < 1e-3, "g {g}: {integral}");
+        }
+    }
+}
