@@ -20,8 +20,8 @@ impl OutputFile {
     /// [`cloudloop_format::atomic`]).
     pub fn create(path: impl AsRef<Path>) -> Result<OutputFile> {
         let path = path.as_ref().to_path_buf();
-        let file = AtomicFile::create(&path)
-            .with_context(|| format!("cannot create {}", path.display()))?;
+        // The format error names the file already.
+        let file = AtomicFile::create(&path)?;
         Ok(OutputFile {
             w: BufWriter::with_capacity(1 << 20, file),
             path,

@@ -16,7 +16,9 @@
 //!   or hit the device, and a rename would replace the special file);
 //! * a symbolic link at the target is **not followed**: the rename replaces the link itself with
 //!   the new file and whatever it pointed to is never written (so an output path cannot be used
-//!   to overwrite a file elsewhere through a planted link).
+//!   to overwrite a file elsewhere through a planted link). A link that resolves to something
+//!   other than a regular file (`/dev/stdout`, a FIFO, a folder) is refused like that thing; a
+//!   dangling link is replaced.
 //!
 //! One process writes a given target through one `AtomicFile` at a time (the temporary name is
 //! per target and process). [`same_file`] compares two paths by (device, inode), for callers
@@ -145,7 +147,20 @@ impl Target {
                     "is a folder: give the output's file name, e.g. out/clouds.cloudloop".into(),
                 ))
             }
-            Ok(m) if !m.file_type().is_file() && !m.file_type().is_symlink() => {
+            Ok(m) if m.file_type().is_symlink() => {
+                // Not followed, but a link to a special file (`/dev/stdout`, a FIFO, a folder)
+                // is refused like the special file itself: replacing it is never what was meant.
+                if let Ok(t) = std::fs::metadata(final_path) {
+                    if !t.file_type().is_file() {
+                        return Err(invalid(format!(
+                            "is a symbolic link to {}, not to a regular file: refusing to \
+                             replace it",
+                            kind_of(t.file_type())
+                        )));
+                    }
+                }
+            }
+            Ok(m) if !m.file_type().is_file() => {
                 return Err(invalid(format!(
                     "exists and is {}, not a regular file: refusing to replace it",
                     kind_of(m.file_type())
@@ -414,6 +429,21 @@ mod tests {
             .file_type()
             .is_symlink());
         assert_eq!(std::fs::read(&link).unwrap(), b"output");
+
+        // Links to special files are refused, dangling links replaced.
+        let to_dir = dir.path().join("to_dir");
+        std::os::unix::fs::symlink(dir.path(), &to_dir).unwrap();
+        let err = AtomicFile::create(&to_dir).unwrap_err().to_string();
+        assert!(err.contains("symbolic link to a folder"), "{err}");
+        let to_null = dir.path().join("to_null");
+        std::os::unix::fs::symlink("/dev/null", &to_null).unwrap();
+        let err = AtomicFile::create(&to_null).unwrap_err().to_string();
+        assert!(err.contains("symbolic link to a character device"), "{err}");
+        let dangling = dir.path().join("dangling");
+        std::os::unix::fs::symlink(dir.path().join("gone"), &dangling).unwrap();
+        AtomicFile::create(&dangling).unwrap().commit().unwrap();
+        assert!(std::fs::symlink_metadata(&dangling).unwrap().is_file());
+        assert!(!dir.path().join("gone").exists());
     }
 
     #[test]

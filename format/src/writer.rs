@@ -8,7 +8,7 @@
 //! package under the output name and never touches a previous package there. A writer killed
 //! outright (SIGKILL) cannot clean up: its temporary file stays until the next
 //! [`PackageWriter::create`] for the same target removes it. The target rules (no folder, FIFO
-//! or device; symlinks replaced, not followed) are those of [`crate::atomic`].
+//! or device; symlinks to regular files replaced, not followed) are those of [`crate::atomic`].
 
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
