@@ -93,20 +93,20 @@ impl Outputs {
                     self.f32buf.resize(f.voxels(), 0.0);
                     f.density_f32(&mut self.f32buf)?;
                     write_npy(
-                        &dir.join(format!("density_{l:06}.npy")),
+                        dir.join(format!("density_{l:06}.npy")),
                         &shape,
                         &self.f32buf,
                     )?;
                     f.attenuation_f32(&mut self.f32buf)?;
                     write_npy(
-                        &dir.join(format!("attenuation_{l:06}.npy")),
+                        dir.join(format!("attenuation_{l:06}.npy")),
                         &shape,
                         &self.f32buf,
                     )?;
                 }
                 OutFormat::Raw => {
-                    write_file(&dir.join(format!("density_{l:06}.raw")), f.density)?;
-                    write_file(&dir.join(format!("attenuation_{l:06}.raw")), f.attenuation)?;
+                    write_file(dir.join(format!("density_{l:06}.raw")), f.density)?;
+                    write_file(dir.join(format!("attenuation_{l:06}.raw")), f.attenuation)?;
                 }
             }
         }
