@@ -1,4 +1,4 @@
-//! `cloudloop-play`: stream, inspect, verify and export `.cloudloop` packages.
+//! `cloudloop-play`: stream, inspect, verify, export and render `.cloudloop` packages.
 //!
 //! Thin: argument parsing and file output live in `cli/`, the work in the library.
 //! Errors print `cloudloop-play: error: <message>` and exit 1; usage errors exit 2 (clap); a

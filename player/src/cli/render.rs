@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use cloudloop_cli::image::{write_png, GifWriter};
 use cloudloop_cli::{parse_size, parse_vec3};
 use cloudloop_player::{Player, PlayerOptions};
@@ -74,7 +74,7 @@ pub struct RenderArgs {
 pub fn run(a: &RenderArgs) -> Result<ExitCode> {
     let (width, height) = a.size;
     if a.fps == 0 {
-        bail!("--fps must be at least 1");
+        return Err(cloudloop_cli::Usage("--fps must be at least 1".into()).into());
     }
     let opts = PlayerOptions {
         seed: a.seed,
