@@ -132,6 +132,8 @@ fn check_sample(set: &str, expected_frames: usize) -> Sequence {
     let seq = load_sequence(&paths, &IngestOptions::default()).unwrap();
     assert_eq!(seq.frames.len(), expected_frames);
     assert_eq!(seq.voxel_size, [0.125; 3]);
+    // Mantaflow writes a UniformScaleMap (no translation) and background 0.
+    assert_eq!((seq.translation, seq.background), ([0.0; 3], 0.0));
     assert!(seq.warnings.is_empty(), "{:?}", seq.warnings);
 
     let mut lo = [i32::MAX; 3];
@@ -753,6 +755,43 @@ fn vdb_root_tiles_background_and_metadata() {
     assert!(seq.warnings[0].contains("background value 0.1"));
     assert!(seq.warnings[1].contains("read 1 active voxels, file metadata says 5"));
     assert!(seq.warnings[2].contains("metadata says [0, 0, 0]..[7, 7, 7]"));
+    assert_eq!(seq.background, 0.1);
+}
+
+#[test]
+fn vdb_background_is_recorded_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let frame = |name: &str, background: f32| {
+        let mut g = Grid::float("density");
+        g.voxels = vec![([0, 0, 0], 1.0)];
+        g.background = background;
+        write_vdb(dir.path(), name, &[g])
+    };
+    // Frames that disagree: the first frame's value is kept, the others are named in a warning.
+    let (a, b) = (frame("bg_a.vdb", 0.0), frame("bg_b.vdb", 0.25));
+    let seq = load_sequence(&[a.clone(), b.clone()], &IngestOptions::default()).unwrap();
+    assert_eq!(seq.background, 0.0);
+    let w: Vec<_> = seq
+        .warnings
+        .iter()
+        .filter(|w| w.contains("but the first frame"))
+        .collect();
+    assert_eq!(w.len(), 1, "{:?}", seq.warnings);
+    assert!(w[0].contains("bg_b.vdb") && w[0].contains("bg_a.vdb") && w[0].contains("0.25"));
+    let seq = load_sequence(&[b, a], &IngestOptions::default()).unwrap();
+    assert_eq!(seq.background, 0.25);
+    // A non-finite background is a corrupt grid: refused, naming the file.
+    let nan = frame("bg_nan.vdb", f32::NAN);
+    match one(&nan, "density") {
+        Err(e @ IngestError::Vdb { .. }) => {
+            let m = e.to_string();
+            assert!(
+                m.contains("bg_nan.vdb") && m.contains("non-finite background"),
+                "{m}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]
@@ -815,9 +854,11 @@ fn vdb_transforms_must_agree() {
             r => panic!("{r:?}"),
         }
     }
-    // A translated transform on its own is fine.
+    // A translated transform on its own is fine, and its translation is kept.
     let seq = one(&pc, "density").unwrap();
     assert_eq!(seq.voxel_size, [0.5; 3]);
+    assert_eq!(seq.translation, [1.0, 0.0, 0.0]);
+    assert_eq!(one(&pa, "density").unwrap().translation, [0.0; 3]);
 }
 
 #[test]
@@ -934,6 +975,8 @@ fn npy_c_and_fortran_order_and_dtypes() {
     assert_eq!(seq.dims, [4, 3, 2]);
     assert_eq!(seq.index_origin, [0; 3]);
     assert_eq!(seq.voxel_size, [1.0; 3]);
+    assert_eq!(seq.translation, [0.0; 3]);
+    assert_eq!(seq.background, 0.0);
     assert_eq!(seq.union_box, None);
     for f in &seq.frames {
         assert_eq!(f, &v);

@@ -9,8 +9,9 @@ use std::path::Path;
 use half::f16;
 use npyz::{DType, NpyFile, NpyHeader, Order, TypeChar};
 
-use super::vdb::guarded;
-use super::{check_voxels, IngestError};
+use super::guard::guarded;
+use super::values::check_voxels;
+use super::IngestError;
 
 /// Element types we accept.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

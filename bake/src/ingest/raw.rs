@@ -4,7 +4,8 @@ use std::path::Path;
 
 use half::f16;
 
-use super::{check_voxels, IngestError, RawSpec, RawType};
+use super::values::check_voxels;
+use super::{IngestError, RawSpec, RawType};
 
 /// Decodes a raw frame; the file size must be exactly `nx * ny * nz * size_of(type)`.
 /// u8 voxels are mapped to `v / 255`.

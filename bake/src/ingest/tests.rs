@@ -46,16 +46,16 @@ fn natural_sort_orders_digit_runs_numerically() {
 
 #[test]
 fn guarded_turns_panics_into_errors_on_any_thread() {
-    let ok = vdb::guarded("lib", || 7);
+    let ok = guard::guarded("lib", || 7);
     assert_eq!(ok, Ok(7));
-    let err = vdb::guarded("lib", || -> u32 { panic!("boom {}", 42) }).unwrap_err();
+    let err = guard::guarded("lib", || -> u32 { panic!("boom {}", 42) }).unwrap_err();
     assert!(err.contains("lib panicked: boom 42"), "{err}");
     assert!(err.contains("tests.rs"), "location recorded: {err}");
     // Inside rayon worker threads too, and the quiet flag is restored afterwards.
     let errs: Vec<String> = (0..8)
         .into_par_iter()
         .map(|i| {
-            vdb::guarded("lib", || -> () {
+            guard::guarded("lib", || -> () {
                 let v: Vec<u8> = Vec::new();
                 let _ = v[i]; // index out of bounds
             })
@@ -67,7 +67,7 @@ fn guarded_turns_panics_into_errors_on_any_thread() {
         "{errs:?}"
     );
     // Outside guarded, panics still propagate normally.
-    let outside = std::panic::catch_unwind(|| vdb::guarded("lib", || 1).map(|_| panic!("x")));
+    let outside = std::panic::catch_unwind(|| guard::guarded("lib", || 1).map(|_| panic!("x")));
     assert!(outside.is_err());
 }
 

@@ -1,0 +1,160 @@
+//! Inputs → frame files: file, folder and glob expansion, the frame-file kinds, natural order.
+
+use std::collections::HashSet;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use super::IngestError;
+
+/// Extensions (lower case, compared case-insensitively) of files taken from folders and globs.
+pub const FRAME_EXTENSIONS: [&str; 3] = ["vdb", "npy", "raw"];
+
+/// The kind of a frame file, from its extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum InputKind {
+    Vdb,
+    Npy,
+    Raw,
+}
+
+impl InputKind {
+    /// Kind by (case-insensitive) extension, `None` for anything else.
+    pub fn from_path(path: &Path) -> Option<InputKind> {
+        let ext = path.extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "vdb" => Some(InputKind::Vdb),
+            "npy" => Some(InputKind::Npy),
+            "raw" => Some(InputKind::Raw),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for InputKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            InputKind::Vdb => "OpenVDB (.vdb)",
+            InputKind::Npy => "NumPy (.npy)",
+            InputKind::Raw => "raw (.raw)",
+        })
+    }
+}
+
+/// A frame-named entry of a folder or glob must be a regular file: a folder or a dangling link
+/// named like a frame is an error, never a silently missing frame.
+fn require_regular_file(p: &Path) -> Result<(), IngestError> {
+    if p.is_file() {
+        return Ok(());
+    }
+    let what = if p.is_dir() {
+        "is a folder, not a frame file"
+    } else if p.symlink_metadata().is_ok() {
+        "is a link to nothing (dangling symlink)"
+    } else {
+        "cannot be read"
+    };
+    Err(IngestError::Io {
+        path: p.to_path_buf(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidInput, what),
+    })
+}
+
+/// Expands inputs into frame files: each input is a file (taken as is), a folder (its entries with
+/// a [`FRAME_EXTENSIONS`] extension, not recursive) or a glob pattern (its matching frame files).
+/// The result is ordered by natural sort of the file name (`frame_2` before `frame_10`; ties by
+/// the full path) with duplicates (same canonical path) removed. A missing path, a folder without
+/// frame files or a glob without matching frame files is an error naming that input, and so is a
+/// frame-named entry that is not a regular file (a folder or a dangling link).
+pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
+    if inputs.is_empty() {
+        return Err(IngestError::Empty);
+    }
+    let mut found: Vec<PathBuf> = Vec::new();
+    for input in inputs {
+        let path = Path::new(input);
+        if path.is_file() {
+            found.push(path.to_path_buf());
+        } else if path.is_dir() {
+            let before = found.len();
+            let entries = std::fs::read_dir(path).map_err(|source| IngestError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            for entry in entries {
+                let entry = entry.map_err(|source| IngestError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                })?;
+                let p = entry.path();
+                if InputKind::from_path(&p).is_some() {
+                    require_regular_file(&p)?;
+                    found.push(p);
+                }
+            }
+            if found.len() == before {
+                return Err(IngestError::NoInputs {
+                    input: input.clone(),
+                    reason: "folder contains no .vdb, .npy or .raw files".to_owned(),
+                });
+            }
+        } else if input.contains(['*', '?', '[']) {
+            let paths = glob::glob(input).map_err(|e| IngestError::NoInputs {
+                input: input.clone(),
+                reason: format!("invalid glob pattern: {e}"),
+            })?;
+            let before = found.len();
+            let mut matched = 0usize;
+            for entry in paths {
+                let p = entry.map_err(|e| IngestError::Io {
+                    path: e.path().to_path_buf(),
+                    source: e.into(),
+                })?;
+                if InputKind::from_path(&p).is_some() {
+                    require_regular_file(&p)?;
+                    matched += 1;
+                    found.push(p);
+                } else if p.is_file() {
+                    matched += 1;
+                }
+            }
+            if found.len() == before {
+                let reason = if matched == 0 {
+                    "glob pattern matched no files".to_owned()
+                } else {
+                    format!(
+                        "glob pattern matched {matched} file(s), none of them .vdb, .npy or .raw"
+                    )
+                };
+                return Err(IngestError::NoInputs {
+                    input: input.clone(),
+                    reason,
+                });
+            }
+        } else {
+            return Err(IngestError::NoInputs {
+                input: input.clone(),
+                reason: "no such file or folder".to_owned(),
+            });
+        }
+    }
+    sort_natural(&mut found);
+    let mut seen = HashSet::new();
+    found.retain(|p| seen.insert(std::fs::canonicalize(p).unwrap_or_else(|_| p.clone())));
+    Ok(found)
+}
+
+/// Sorts paths by natural order of their file names (digit runs compare as numbers, letters
+/// case-insensitively), ties by the case-sensitive name, then by the natural order of the path.
+pub fn sort_natural(paths: &mut [PathBuf]) {
+    let name = |p: &Path| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    paths.sort_by(|a, b| {
+        let (na, nb) = (name(a), name(b));
+        natord::compare_ignore_case(&na, &nb)
+            .then_with(|| natord::compare(&na, &nb))
+            .then_with(|| natord::compare(&a.to_string_lossy(), &b.to_string_lossy()))
+    });
+}

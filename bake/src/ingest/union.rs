@@ -1,0 +1,168 @@
+//! VDB frames → one sequence: each frame read over its own active box, then the cross-frame
+//! checks (one transform), the union of the active boxes, and placement into it.
+
+use std::path::{Path, PathBuf};
+
+use cloudloop_format::SourceInfo;
+use rayon::prelude::*;
+
+use super::values::{alloc_zeroed, check_voxels, validate_values};
+use super::{read_file, vdb, IngestError, IngestOptions, Loaded, Sequence};
+
+/// A VDB frame: dense over its own active box (None = empty grid), its transform and its grid's
+/// background value.
+pub(super) struct VdbBody {
+    own: Option<vdb::OwnBox>,
+    transform: vdb::Transform,
+    background: f32,
+}
+
+/// Reads one VDB frame's grid over its own active box and validates it.
+pub(super) fn load_vdb_frame(
+    path: &Path,
+    opts: &IngestOptions,
+) -> Result<Loaded<VdbBody>, IngestError> {
+    let (bytes, source) = read_file(path)?;
+    let frame = vdb::read_float_grid(path, &bytes, &opts.grid)?;
+    drop(bytes);
+    let mut warnings = frame.warnings;
+    let mut own = frame.own;
+    match &mut own {
+        Some(o) => validate_values(path, &mut o.data, o.dims, o.min, opts.clamp, &mut warnings)?,
+        None => warnings.push(format!(
+            "{}: grid '{}' is empty (no active voxels); using an all-zero frame",
+            path.display(),
+            opts.grid
+        )),
+    }
+    Ok(Loaded {
+        source,
+        warnings,
+        body: VdbBody {
+            own,
+            transform: frame.transform,
+            background: frame.background,
+        },
+    })
+}
+
+/// Cross-frame checks for VDB frames (transforms), the union box, and placement into it.
+pub(super) fn assemble_vdb(
+    paths: &[PathBuf],
+    opts: &IngestOptions,
+    bodies: Vec<VdbBody>,
+    sources: Vec<SourceInfo>,
+    mut warnings: Vec<String>,
+) -> Result<Sequence, IngestError> {
+    let first = &paths[0];
+    let last = &paths[paths.len() - 1];
+    let transform = bodies[0].transform.clone();
+    let background = bodies[0].background;
+    let mut owns = Vec::with_capacity(bodies.len());
+    let mut lo = [i64::MAX; 3];
+    let mut hi = [i64::MIN; 3];
+    for (body, path) in bodies.into_iter().zip(paths) {
+        if !transform.same_as(&body.transform) {
+            return Err(IngestError::TransformMismatch {
+                first: first.clone(),
+                first_transform: transform.to_string(),
+                path: path.clone(),
+                other: body.transform.to_string(),
+            });
+        }
+        if body.background.to_bits() != background.to_bits() {
+            warnings.push(format!(
+                "{}: grid '{}' has background value {}, but the first frame {} has {background}; \
+                 the sequence records {background}",
+                path.display(),
+                opts.grid,
+                body.background,
+                first.display()
+            ));
+        }
+        if let Some(o) = &body.own {
+            for a in 0..3 {
+                lo[a] = lo[a].min(o.min[a]);
+                hi[a] = hi[a].max(o.min[a] + o.dims[a] as i64 - 1);
+            }
+        }
+        owns.push(body.own);
+    }
+    if lo[0] > hi[0] {
+        return Err(IngestError::AllEmpty {
+            first: first.clone(),
+            last: last.clone(),
+            grid: opts.grid.clone(),
+        });
+    }
+    let ext = [
+        (hi[0] - lo[0] + 1) as u64,
+        (hi[1] - lo[1] + 1) as u64,
+        (hi[2] - lo[2] + 1) as u64,
+    ];
+    check_voxels(first, "the union of all frames' active boxes", ext)?;
+    let to_i32 = |v: i64, path: &Path| {
+        i32::try_from(v).map_err(|_| IngestError::Vdb {
+            path: path.to_path_buf(),
+            message: format!("index coordinate {v} of the union box is outside the i32 range"),
+        })
+    };
+    let min = [
+        to_i32(lo[0], first)?,
+        to_i32(lo[1], first)?,
+        to_i32(lo[2], first)?,
+    ];
+    let max = [
+        to_i32(hi[0], last)?,
+        to_i32(hi[1], last)?,
+        to_i32(hi[2], last)?,
+    ];
+    let dims = [ext[0] as usize, ext[1] as usize, ext[2] as usize];
+
+    let placed: Vec<Result<Vec<f32>, IngestError>> = owns
+        .into_par_iter()
+        .zip(paths.par_iter())
+        .map(|(own, path)| place_in_union(own, lo, dims, path))
+        .collect();
+    let mut frames = Vec::with_capacity(placed.len());
+    for p in placed {
+        frames.push(p?);
+    }
+    Ok(Sequence {
+        dims,
+        index_origin: min,
+        voxel_size: transform.voxel_size,
+        translation: transform.translation,
+        background,
+        frames,
+        sources,
+        warnings,
+        union_box: Some((min, max)),
+    })
+}
+
+/// Copies an own-box frame into a zeroed union-box frame (row by row), consuming the own box.
+fn place_in_union(
+    own: Option<vdb::OwnBox>,
+    union_min: [i64; 3],
+    dims: [usize; 3],
+    path: &Path,
+) -> Result<Vec<f32>, IngestError> {
+    let mut out = alloc_zeroed(dims[0] * dims[1] * dims[2], path)?;
+    if let Some(o) = own {
+        let off = [
+            (o.min[0] - union_min[0]) as usize,
+            (o.min[1] - union_min[1]) as usize,
+            (o.min[2] - union_min[2]) as usize,
+        ];
+        let [ox, oy, oz] = o.dims;
+        for z in 0..oz {
+            for y in 0..oy {
+                let src = ox * (y + oy * z);
+                let dst = off[0] + dims[0] * ((off[1] + y) + dims[1] * (off[2] + z));
+                out[dst..dst + ox].copy_from_slice(&o.data[src..src + ox]);
+            }
+        }
+    }
+    Ok(out)
+}
