@@ -1,0 +1,96 @@
+//! Distances D_ij (eq. 1): the production kernel against the naive double loop and the peak.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use cloudloop_bake::distance;
+
+use crate::limits::{best_of, best_of_pair};
+use crate::report::{secs, Report};
+
+use super::Ctx;
+
+impl Ctx {
+    pub fn distances(&mut self, r: &mut Report) {
+        let (n, nv) = (self.frames.len(), self.voxels());
+        r.section(&format!(
+            "distances D_ij (eq. 1): {n} frames x {}^3",
+            self.cfg.side
+        ));
+        let refs: Vec<&[f32]> = self.frames.iter().map(|f| f.as_slice()).collect();
+        let flops = distance::distance_flops(n, nv);
+        let (mut fast, mut naive) = (Vec::new(), Vec::new());
+        let (tf, tn) = best_of_pair(
+            self.cfg.distance_reps,
+            || fast = distance::distance_matrix(black_box(&refs)),
+            || naive = distance::distance_matrix_naive(black_box(&refs)),
+        );
+        let (gf, gn) = (flops / tf / 1e9, flops / tn / 1e9);
+        self.distance_rate = flops / tf;
+        r.row(
+            "flops counted (distance_flops: 3 per pair-voxel)",
+            format!("{:.2} GFLOP", flops / 1e9),
+        );
+        r.row(
+            "distance_matrix (blocked f32 lanes, rayon)",
+            format!(
+                "{:>9}  {gf:>6.2} GFLOP/s  (best of {})",
+                secs(tf),
+                self.cfg.distance_reps
+            ),
+        );
+        r.row(
+            "distance_matrix_naive (f64 double loop, 1 thread)",
+            format!("{:>9}  {gn:>6.2} GFLOP/s", secs(tn)),
+        );
+        let max_rel = fast
+            .iter()
+            .zip(&naive)
+            .filter(|(_, &b)| b > 0.0)
+            .map(|(&a, &b)| ((a - b) / b).abs())
+            .fold(0f64, f64::max);
+        r.row(
+            "max relative difference fast vs naive",
+            format!("{max_rel:.2e}"),
+        );
+        let x = tn / tf;
+        r.goal(
+            "speed-up over naive",
+            format!("{x:.1}x"),
+            ">= 10x",
+            x >= 10.0,
+        );
+        let pc = self.lim.peak_compiled;
+        let pct = 100.0 * gf / pc.all;
+        r.goal(
+            "share of the compiled-ISA peak, all threads",
+            format!(
+                "{pct:.0}% of {:.1} GFLOP/s ({})",
+                pc.all,
+                pc.kernel.describe()
+            ),
+            ">= 30%",
+            pct >= 30.0,
+        );
+        if let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+            let t1 = best_of(1, Duration::ZERO, || {
+                black_box(pool.install(|| distance::distance_matrix(black_box(&refs))));
+            });
+            let g1 = flops / t1 / 1e9;
+            r.row(
+                "distance_matrix on 1 thread",
+                format!(
+                    "{:>9}  {g1:>6.2} GFLOP/s = {:.0}% of the 1-thread peak {:.1}; {:.1}x naive",
+                    secs(t1),
+                    100.0 * g1 / pc.single,
+                    pc.single,
+                    tn / t1
+                ),
+            );
+        }
+        r.note(
+            "  ceiling: eq. 1 is sub + mul + add per pair-voxel; with FMA (sub + fma) or with 2 add + 2 mul\n  \
+             pipes (AMD Zen) the add side saturates first, so at most 75% of the a*b+c peak is reachable",
+        );
+    }
+}

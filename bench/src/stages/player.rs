@@ -1,0 +1,197 @@
+//! The player: frames/s on the workload packages, plain and crossfade frames timed apart,
+//! against the memcpy of a frame.
+
+use std::hint::black_box;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use cloudloop_player::{Player, PlayerOptions};
+
+use crate::limits;
+use crate::report::{mib, secs, Report};
+
+use super::Ctx;
+
+impl Ctx {
+    pub fn player(&mut self, r: &mut Report) -> anyhow::Result<()> {
+        let (Some(raw), Some(zstd)) = (self.pkg_raw.clone(), self.pkg_zstd.clone()) else {
+            bail!("the workload packages were not baked");
+        };
+        let side = self.cfg.side;
+        let threads = rayon::current_num_threads();
+        r.section(&format!(
+            "player: frames/s on the workload ({side}^3, 8-bit, {threads} threads; plain and crossfade frames timed separately)"
+        ));
+        let dims_v = self.voxels();
+        let plane_bytes = 2 * dims_v; // two 8-bit channels
+        let (hs, hp) = limits::memcpy_seconds(plane_bytes, Duration::from_millis(300));
+        let (cs, cp) = limits::memcpy_cold_seconds(plane_bytes, Duration::from_millis(300));
+        let mc = cs.min(cp);
+        r.row(
+            &format!(
+                "memcpy of one frame's two channels ({}), not cached",
+                mib(plane_bytes as f64)
+            ),
+            format!(
+                "{:>9} = {:.0} frames/s (1 thread {}, all threads {}; cached source: {})",
+                secs(mc),
+                1.0 / mc,
+                secs(cs),
+                secs(cp),
+                secs(hs.min(hp))
+            ),
+        );
+        let secs_play = self.cfg.play_seconds;
+        let base = PlayerOptions {
+            seed: 7,
+            ..PlayerOptions::default()
+        };
+        let st = play(&raw, base, secs_play)?;
+        for (kind, n, t) in [
+            ("plain", st.plain_n, st.plain_s),
+            ("crossfade", st.cf_n, st.cf_s),
+        ] {
+            let per = t / n.max(1) as f64;
+            let x = per / mc;
+            r.goal(
+                &format!("raw package, {kind} frames"),
+                format!(
+                    "{:>7.0} frames/s ({} frames, {}/frame) = {x:.2}x memcpy",
+                    1.0 / per,
+                    n,
+                    secs(per)
+                ),
+                "<= 3x memcpy",
+                n > 0 && x <= 3.0,
+            );
+        }
+        let st_nocrc = play(
+            &raw,
+            PlayerOptions {
+                check_raw_crc: false,
+                ..base
+            },
+            secs_play,
+        )?;
+        r.row(
+            "raw, check_raw_crc = false (plain / crossfade)",
+            format!(
+                "{:.0} / {:.0} frames/s",
+                st_nocrc.plain_n as f64 / st_nocrc.plain_s,
+                st_nocrc.cf_n as f64 / st_nocrc.cf_s
+            ),
+        );
+        let crc_s = st.plain_s / st.plain_n.max(1) as f64
+            - st_nocrc.plain_s / st_nocrc.plain_n.max(1) as f64;
+        r.row(
+            "  => CRC-32 of a plain frame's two planes",
+            format!(
+                "{} = {:.1} GB/s; the zero-copy frame without it is {:.2}x memcpy",
+                secs(crc_s),
+                plane_bytes as f64 / crc_s / 1e9,
+                st_nocrc.plain_s / st_nocrc.plain_n.max(1) as f64 / mc
+            ),
+        );
+        let st = play(&zstd, base, secs_play)?;
+        for (kind, n, t) in [
+            ("plain", st.plain_n, st.plain_s),
+            ("crossfade", st.cf_n, st.cf_s),
+        ] {
+            let per = t / n.max(1) as f64;
+            r.goal(
+                &format!("zstd package, {kind} frames, {side}^3"),
+                format!(
+                    "{:>7.0} frames/s ({} frames, {}/frame) = {:.1}x memcpy",
+                    1.0 / per,
+                    n,
+                    secs(per),
+                    per / mc
+                ),
+                &format!(
+                    ">= 200 fps{}",
+                    if side == 128 {
+                        ""
+                    } else {
+                        " (stated for 128^3)"
+                    }
+                ),
+                n > 0 && 1.0 / per >= 200.0,
+            );
+        }
+        r.row(
+            "zstd, whole stream",
+            format!(
+                "{:.0} frames/s ({:.0}% crossfade frames)",
+                (st.plain_n + st.cf_n) as f64 / (st.plain_s + st.cf_s),
+                100.0 * st.cf_n as f64 / (st.plain_n + st.cf_n).max(1) as f64
+            ),
+        );
+        if let Some(steady) = self.pkg_steady.clone() {
+            let st = play(&steady, base, secs_play.min(1.0))?;
+            r.row(
+                "samples/mantaflow-steady package (plain / crossfade)",
+                format!(
+                    "{:.0} / {:.0} frames/s",
+                    st.plain_n as f64 / st.plain_s,
+                    st.cf_n as f64 / st.cf_s
+                ),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Frames/s of a player, split by frame kind.
+#[derive(Debug, Default, Clone, Copy)]
+struct PlayStats {
+    plain_n: u64,
+    plain_s: f64,
+    cf_n: u64,
+    cf_s: f64,
+}
+
+/// Play `pkg` for about `seconds` (after touching every mapped page and a warm-up), timing every
+/// `next_frame` call and splitting plain from crossfade frames by `FrameView.spec.b`.
+fn play(pkg: &Path, opts: PlayerOptions, seconds: f64) -> anyhow::Result<PlayStats> {
+    let mut p =
+        Player::open_with(pkg, opts).with_context(|| format!("opening {}", pkg.display()))?;
+    // Fault the map in: every page of every plane (the package is in the page cache already,
+    // it was just written).
+    let mut touched = 0u64;
+    {
+        let pk = p.package();
+        for f in 0..pk.frames() {
+            for c in 0..2 {
+                if let Some(b) = pk.plane_bytes(f, c) {
+                    touched += b.iter().step_by(4096).map(|&x| x as u64).sum::<u64>();
+                }
+            }
+        }
+    }
+    black_box(touched);
+    for _ in 0..2 * p.package().frames() {
+        black_box(p.next_frame()?.density.len());
+    }
+    let mut st = PlayStats::default();
+    let start = Instant::now();
+    loop {
+        let t = Instant::now();
+        let f = p.next_frame()?;
+        let cf = f.spec.b.is_some();
+        black_box((f.density.first(), f.attenuation.last()));
+        let dt = t.elapsed().as_secs_f64();
+        if cf {
+            st.cf_n += 1;
+            st.cf_s += dt;
+        } else {
+            st.plain_n += 1;
+            st.plain_s += dt;
+        }
+        let el = start.elapsed().as_secs_f64();
+        if (el >= seconds && st.cf_n >= 20 && st.plain_n >= 20) || el >= 4.0 * seconds {
+            break;
+        }
+    }
+    Ok(st)
+}

@@ -1,0 +1,292 @@
+//! Frame production: the [`Schedule`] turned into voxel planes.
+//!
+//! * Plain frames of a raw package are borrowed straight from the memory map
+//!   ([`Package::plane_bytes`], zero copy), after one [`Package::check_unchanged`] per frame and,
+//!   with [`PlayerOptions::check_raw_crc`] (default), a CRC-32 check of the plane's chunks.
+//! * zstd (or mixed) planes are decoded chunk by chunk, in parallel, into reusable buffers with
+//!   one reusable [`Decoder`] per chunk slot; decoding checks each chunk's CRC.
+//! * Crossfades blend the two sources' quantized bytes ([`crate::blend`]): density by eq. 2,
+//!   attenuation by eq. 6 (linear, default) or eq. 5 ([`BlendMode::Exact`]).
+//!
+//! # No allocation in steady state
+//!
+//! Every buffer, decoder and exact-blend table is created on first use and kept. Parallel work
+//! runs on the player's own rayon pool, and the whole frame is produced *on a worker of that
+//! pool*: the calling thread hands its reusable state to a long-lived service job through a
+//! mutex and two condition variables (moving a `Box`, no allocation) and gets it back with the
+//! result. Submitting a job to rayon from outside the pool pushes onto the pool's injector queue,
+//! which allocates a new block every 63 jobs; work split from inside a worker goes to the
+//! worker's own deque and does not allocate. `threads == 1` produces everything inline on the
+//! calling thread instead (serial, no pool). `tests/alloc.rs` checks both with a counting
+//! allocator. (zstd's C library allocates its contexts with `malloc`, outside Rust's allocator:
+//! a `Decoder` is created once per chunk slot and reused, so it does not allocate per frame
+//! either.)
+//!
+//! # Memory
+//!
+//! The package stays mapped, never loaded whole (unless opened with [`ReadMode::Read`]): memory
+//! use is the reusable buffers (at most three planes per channel: two decoded sources and one
+//! blend output; the 256×256 exact tables, at most m-1 of them) plus whatever pages of the map
+//! the OS keeps cached, whatever the package length. A [`Package`] is `Sync`: several players
+//! on several threads can share one through an [`Arc`]; each player has its own thread pool
+//! of [`PlayerOptions::threads`] workers.
+//!
+//! Code map: this file is the public face ([`Player`], [`PlayerOptions`], [`FrameView`]);
+//! `produce` makes one frame (decode or borrow the sources, blend a crossfade) into the reused
+//! buffers; `pool` runs that production inline or as the long-lived job on the player's own
+//! rayon pool.
+
+mod pool;
+mod produce;
+
+use std::path::Path;
+use std::sync::Arc;
+
+use cloudloop_format::{ChannelInfo, OpenOptions, Package, ReadMode};
+
+use crate::blend::{self, BlendMode};
+use crate::error::PlayerError;
+use crate::schedule::{FrameSpec, Schedule};
+use pool::{Engine, Pool};
+use produce::{Place, Work};
+
+/// How a [`Player`] plays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlayerOptions {
+    /// Seed of the walk (see [`Schedule`]: same table, seed and start give the same frames).
+    pub seed: u64,
+    /// Source frame shown by output frame 0 (snapped into the reachable region if needed).
+    pub start: u32,
+    /// Attenuation blend in crossfades.
+    pub blend: BlendMode,
+    /// How [`Player::open_with`] opens the package.
+    pub read_mode: ReadMode,
+    /// Check the CRC-32 of raw chunks before handing them out zero-copy (default true).
+    /// zstd chunks are always checked: decoding verifies them.
+    pub check_raw_crc: bool,
+    /// Worker threads for decoding, checking and blending: 0 = one per available core,
+    /// 1 = everything inline on the calling thread.
+    pub threads: usize,
+}
+
+impl Default for PlayerOptions {
+    fn default() -> Self {
+        PlayerOptions {
+            seed: 0,
+            start: 0,
+            blend: BlendMode::Linear,
+            read_mode: ReadMode::Map,
+            check_raw_crc: true,
+            threads: 0,
+        }
+    }
+}
+
+/// One output frame, borrowed from the player (or from the package map for zero-copy frames)
+/// until the next call to [`Player::next_frame`].
+#[derive(Debug, Clone, Copy)]
+pub struct FrameView<'a> {
+    pub spec: FrameSpec,
+    /// Quantized density, x fastest; little-endian u16 per voxel for a 16-bit channel.
+    pub density: &'a [u8],
+    /// Quantized sun attenuation, same layout.
+    pub attenuation: &'a [u8],
+    pub density_channel: ChannelInfo,
+    pub attenuation_channel: ChannelInfo,
+    /// [nx, ny, nz].
+    pub dims: [usize; 3],
+    path: &'a Path,
+}
+
+impl<'a> FrameView<'a> {
+    pub(crate) fn new(
+        spec: FrameSpec,
+        planes: [&'a [u8]; 2],
+        channels: [ChannelInfo; 2],
+        dims: [usize; 3],
+        path: &'a Path,
+    ) -> Self {
+        FrameView {
+            spec,
+            density: planes[0],
+            attenuation: planes[1],
+            density_channel: channels[0],
+            attenuation_channel: channels[1],
+            dims,
+            path,
+        }
+    }
+    /// Voxels per channel.
+    pub fn voxels(&self) -> usize {
+        self.dims.iter().product()
+    }
+    /// The package the frame comes from.
+    pub fn path(&self) -> &'a Path {
+        self.path
+    }
+    /// Dequantized density (`q · scale`) into `out`, which must hold [`FrameView::voxels`] values.
+    pub fn density_f32(&self, out: &mut [f32]) -> Result<(), PlayerError> {
+        self.dequantize("density", &self.density_channel, self.density, out)
+    }
+    /// Dequantized attenuation L into `out`, which must hold [`FrameView::voxels`] values.
+    pub fn attenuation_f32(&self, out: &mut [f32]) -> Result<(), PlayerError> {
+        self.dequantize(
+            "attenuation",
+            &self.attenuation_channel,
+            self.attenuation,
+            out,
+        )
+    }
+    fn dequantize(
+        &self,
+        what: &'static str,
+        info: &ChannelInfo,
+        bytes: &[u8],
+        out: &mut [f32],
+    ) -> Result<(), PlayerError> {
+        if out.len() != self.voxels() {
+            return Err(PlayerError::BufferSize {
+                path: self.path.to_path_buf(),
+                what,
+                expected: self.voxels(),
+                got: out.len(),
+            });
+        }
+        blend::dequantize(info, bytes, out);
+        Ok(())
+    }
+}
+
+/// Counters of what a player produced.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PlayerStats {
+    pub frames: u64,
+    pub crossfades: u64,
+}
+
+/// An endless, seeded stream of frames from one package. Not an [`Iterator`]: each frame borrows
+/// the player's buffers until the next call.
+#[derive(Debug)]
+pub struct Player {
+    pkg: Arc<Package>,
+    schedule: Schedule,
+    opts: PlayerOptions,
+    engine: Engine,
+    stats: PlayerStats,
+    channels: [ChannelInfo; 2],
+    dims: [usize; 3],
+}
+
+impl Player {
+    /// Open the package at `path` with default options.
+    pub fn open(path: impl AsRef<Path>) -> Result<Player, PlayerError> {
+        Player::open_with(path, PlayerOptions::default())
+    }
+
+    /// Open the package at `path` (with `opts.read_mode`) and play it with `opts`.
+    pub fn open_with(path: impl AsRef<Path>, opts: PlayerOptions) -> Result<Player, PlayerError> {
+        let pkg = Package::open_with(
+            path,
+            OpenOptions {
+                mode: opts.read_mode,
+                ..OpenOptions::default()
+            },
+        )?;
+        Player::from_package(pkg, opts)
+    }
+
+    /// Play an already open package.
+    pub fn from_package(pkg: Package, opts: PlayerOptions) -> Result<Player, PlayerError> {
+        Player::from_shared(Arc::new(pkg), opts)
+    }
+
+    /// Play a package shared with other players (threads).
+    pub fn from_shared(pkg: Arc<Package>, opts: PlayerOptions) -> Result<Player, PlayerError> {
+        let schedule = Schedule::for_package(&pkg, opts.seed, opts.start).map_err(|source| {
+            PlayerError::Schedule {
+                path: pkg.path().to_path_buf(),
+                source,
+            }
+        })?;
+        let meta = pkg.meta();
+        let channels = [meta.channels[0], meta.channels[1]];
+        let dims = pkg.dims();
+        let threads = match opts.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        };
+        let work = Box::new(Work::new(pkg.clone(), threads > 1, &opts));
+        let engine = if threads > 1 {
+            Engine::Pool(Pool::start(work, threads)?)
+        } else {
+            Engine::Inline(work)
+        };
+        Ok(Player {
+            pkg,
+            schedule,
+            opts,
+            engine,
+            stats: PlayerStats::default(),
+            channels,
+            dims,
+        })
+    }
+
+    /// Produce the next output frame. An error (a damaged chunk, the file changed on disk) is
+    /// returned for that frame; the schedule has moved on, so the next call tries the next one.
+    pub fn next_frame(&mut self) -> Result<FrameView<'_>, PlayerError> {
+        let spec = self.schedule.next_spec();
+        self.pkg.check_unchanged()?;
+        let places = self.engine.produce(spec)?;
+        self.stats.frames += 1;
+        if spec.is_crossfade() {
+            self.stats.crossfades += 1;
+        }
+        let lost = || PlayerError::Stopped {
+            path: self.pkg.path().to_path_buf(),
+            reason: "frame buffers lost".into(),
+        };
+        let work = self.engine.work().ok_or_else(lost)?;
+        let plane = |c: usize| match places[c] {
+            Place::Map(f) => self.pkg.plane_bytes(f as usize, c),
+            Place::Src(s) => Some(&work.src[s][c].bytes[..]),
+            Place::Out => Some(&work.out[c][..]),
+        };
+        let (Some(d), Some(a)) = (plane(0), plane(1)) else {
+            return Err(lost());
+        };
+        Ok(FrameView::new(
+            spec,
+            [d, a],
+            self.channels,
+            self.dims,
+            self.pkg.path(),
+        ))
+    }
+
+    pub fn package(&self) -> &Package {
+        &self.pkg
+    }
+    /// The shared package (clone the `Arc` to start another player on it).
+    pub fn shared_package(&self) -> &Arc<Package> {
+        &self.pkg
+    }
+    /// The schedule, positioned at the next frame.
+    pub fn schedule(&self) -> &Schedule {
+        &self.schedule
+    }
+    pub fn options(&self) -> &PlayerOptions {
+        &self.opts
+    }
+    pub fn stats(&self) -> PlayerStats {
+        self.stats
+    }
+    /// Density and attenuation channel descriptions.
+    pub fn channels(&self) -> [ChannelInfo; 2] {
+        self.channels
+    }
+    /// [nx, ny, nz].
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+}

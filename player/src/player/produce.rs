@@ -1,0 +1,248 @@
+//! One frame of output: the sources borrowed from the map or decoded into reused buffers, and a
+//! crossfade blended into the output buffer (eq. 2 for density, eq. 5 or 6 for attenuation, in
+//! [`crate::blend`]). Parallel work here is split with rayon; the caller runs it on the player's
+//! own pool (see `pool`), so no job is injected from outside the pool.
+
+use std::sync::Arc;
+
+use cloudloop_format::{ChannelInfo, Decoder, Package};
+use rayon::prelude::*;
+
+use super::PlayerOptions;
+use crate::blend::{self, BlendMode, ExactTable};
+use crate::error::PlayerError;
+use crate::schedule::FrameSpec;
+
+/// Where a produced plane lives.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Place {
+    /// Zero-copy in the package map, frame f.
+    Map(u32),
+    /// Decoded into source buffer slot s.
+    Src(usize),
+    /// Blended into the output buffer.
+    Out,
+}
+
+/// A reusable decoded plane and its per-chunk decoders.
+#[derive(Debug, Default)]
+pub(super) struct PlaneBuf {
+    pub(super) bytes: Vec<u8>,
+    decoders: Vec<Decoder>,
+}
+
+/// Bytes per blend block handed to one rayon task (even, so 16-bit voxels never straddle).
+const BLEND_BLOCK: usize = 1 << 16;
+
+/// All state reused from frame to frame.
+#[derive(Debug)]
+pub(super) struct Work {
+    pub(super) pkg: Arc<Package>,
+    parallel: bool,
+    check_raw_crc: bool,
+    blend: BlendMode,
+    interval: u32,
+    channels: [ChannelInfo; 2],
+    /// Decoded bytes of a full chunk, per channel.
+    chunk_bytes: [usize; 2],
+    /// [slot: a, b][channel].
+    pub(super) src: [[PlaneBuf; 2]; 2],
+    pub(super) out: [Vec<u8>; 2],
+    /// Exact 8-bit attenuation tables by k (w = k/m).
+    exact: Vec<Option<ExactTable>>,
+}
+
+impl Work {
+    pub(super) fn new(pkg: Arc<Package>, parallel: bool, opts: &PlayerOptions) -> Work {
+        let meta = pkg.meta();
+        let channels = [meta.channels[0], meta.channels[1]];
+        let slice = meta.slice_voxels() as usize * meta.chunk_slices as usize;
+        let interval = meta.interval;
+        Work {
+            chunk_bytes: channels.map(|c| slice * c.bytes_per_voxel()),
+            channels,
+            parallel,
+            check_raw_crc: opts.check_raw_crc,
+            blend: opts.blend,
+            interval,
+            src: Default::default(),
+            out: Default::default(),
+            exact: (0..interval).map(|_| None).collect(),
+            pkg,
+        }
+    }
+
+    pub(super) fn produce(&mut self, spec: &FrameSpec) -> Result<[Place; 2], PlayerError> {
+        let frames = [Some(spec.a), spec.b];
+        let mapped = self.load(frames)?;
+        let Some(b) = spec.b else {
+            return Ok([0, 1].map(|c| {
+                if mapped[0][c] {
+                    Place::Map(spec.a)
+                } else {
+                    Place::Src(0)
+                }
+            }));
+        };
+        // Crossfade: w = k/m.
+        let m = self.interval;
+        let k = ((spec.w * m as f32).round() as u32).clamp(1, m.max(2) - 1) as usize;
+        let att = self.channels[1];
+        let exact8 = self.blend == BlendMode::Exact && att.bits <= 8;
+        if exact8 && self.exact.get(k).is_some_and(|t| t.is_none()) {
+            self.exact[k] = Some(ExactTable::new(spec.w, &att));
+        }
+        let Work {
+            pkg,
+            parallel,
+            blend: mode,
+            channels,
+            src,
+            out,
+            exact,
+            ..
+        } = self;
+        let pkg: &Package = pkg;
+        let input = |s: usize, f: u32, c: usize| -> &[u8] {
+            let zero_copy = if mapped[s][c] {
+                pkg.plane_bytes(f as usize, c)
+            } else {
+                None
+            };
+            zero_copy.unwrap_or(&src[s][c].bytes)
+        };
+        let kernels = [
+            Kernel::Lerp,
+            match (*mode, exact.get(k).and_then(|t| t.as_ref())) {
+                (BlendMode::Linear, _) => Kernel::Lerp,
+                (BlendMode::Exact, Some(t)) if exact8 => Kernel::Table(t),
+                (BlendMode::Exact, _) => Kernel::Exact16,
+            },
+        ];
+        let [o0, o1] = out;
+        let (w, par) = (spec.w, *parallel);
+        let job = |c: usize, o: &mut Vec<u8>| {
+            let len = pkg.plane_len(c);
+            if o.len() != len {
+                o.resize(len, 0);
+            }
+            kernels[c].run(&channels[c], w, input(0, spec.a, c), input(1, b, c), o, par);
+        };
+        if par {
+            rayon::join(|| job(0, o0), || job(1, o1));
+        } else {
+            job(0, o0);
+            job(1, o1);
+        }
+        Ok([Place::Out, Place::Out])
+    }
+
+    /// Make planes of `frames[s]` (s = 0: a, 1: b) available for both channels: zero-copy
+    /// (true) or decoded into `src[s][c]` (false).
+    fn load(&mut self, frames: [Option<u32>; 2]) -> Result<[[bool; 2]; 2], PlayerError> {
+        let pkg: &Package = &self.pkg;
+        let (par, crc, cb) = (self.parallel, self.check_raw_crc, self.chunk_bytes);
+        let load = |s: usize, c: usize, buf: &mut PlaneBuf| match frames[s] {
+            Some(f) => buf.load(pkg, f as usize, c, cb[c], par, crc),
+            None => Ok(false),
+        };
+        let [[b00, b01], [b10, b11]] = &mut self.src;
+        if par {
+            let ((r00, r01), (r10, r11)) = rayon::join(
+                || rayon::join(|| load(0, 0, b00), || load(0, 1, b01)),
+                || rayon::join(|| load(1, 0, b10), || load(1, 1, b11)),
+            );
+            Ok([[r00?, r01?], [r10?, r11?]])
+        } else {
+            Ok([
+                [load(0, 0, b00)?, load(0, 1, b01)?],
+                [load(1, 0, b10)?, load(1, 1, b11)?],
+            ])
+        }
+    }
+}
+
+impl PlaneBuf {
+    fn load(
+        &mut self,
+        pkg: &Package,
+        f: usize,
+        c: usize,
+        chunk_bytes: usize,
+        par: bool,
+        crc: bool,
+    ) -> Result<bool, PlayerError> {
+        let cpp = pkg.chunks_per_plane();
+        if pkg.plane_bytes(f, c).is_some() {
+            if crc {
+                let check = |k: usize| pkg.chunk(f, c, k).check();
+                if par {
+                    (0..cpp).into_par_iter().try_for_each(check)?;
+                } else {
+                    (0..cpp).try_for_each(check)?;
+                }
+            }
+            return Ok(true);
+        }
+        let len = pkg.plane_len(c);
+        if self.bytes.len() != len {
+            self.bytes.resize(len, 0);
+        }
+        while self.decoders.len() < cpp {
+            let d = Decoder::new().map_err(|source| PlayerError::Resource {
+                path: pkg.path().to_path_buf(),
+                action: "cannot create a zstd decoder",
+                source,
+            })?;
+            self.decoders.push(d);
+        }
+        let decode = |(k, (dst, dec)): (usize, (&mut [u8], &mut Decoder))| {
+            pkg.chunk(f, c, k).decode(dec, dst)
+        };
+        if par {
+            self.bytes
+                .par_chunks_mut(chunk_bytes)
+                .zip(self.decoders.par_iter_mut())
+                .enumerate()
+                .try_for_each(decode)?;
+        } else {
+            self.bytes
+                .chunks_mut(chunk_bytes)
+                .zip(self.decoders.iter_mut())
+                .enumerate()
+                .try_for_each(decode)?;
+        }
+        Ok(false)
+    }
+}
+
+/// The per-channel blend of a crossfade.
+#[derive(Debug, Clone, Copy)]
+enum Kernel<'t> {
+    /// eq. 2 (density) / eq. 6 (linear attenuation), fixed point.
+    Lerp,
+    /// eq. 5 through an 8-bit table.
+    Table(&'t ExactTable),
+    /// eq. 5 per voxel (16-bit).
+    Exact16,
+}
+
+impl Kernel<'_> {
+    fn block(&self, info: &ChannelInfo, w: f32, a: &[u8], b: &[u8], out: &mut [u8]) {
+        match self {
+            Kernel::Lerp => blend::lerp_quantized(info, w, a, b, out),
+            Kernel::Table(t) => t.apply(a, b, out),
+            Kernel::Exact16 => blend::exact_q16(info, w, a, b, out),
+        }
+    }
+    fn run(&self, info: &ChannelInfo, w: f32, a: &[u8], b: &[u8], out: &mut [u8], par: bool) {
+        if par {
+            out.par_chunks_mut(BLEND_BLOCK)
+                .zip(a.par_chunks(BLEND_BLOCK))
+                .zip(b.par_chunks(BLEND_BLOCK))
+                .for_each(|((o, x), y)| self.block(info, w, x, y, o));
+        } else {
+            self.block(info, w, a, b, out);
+        }
+    }
+}
