@@ -14,3 +14,8 @@ pub mod pipeline;
 pub mod quantize;
 pub mod synth;
 pub mod transition;
+
+/// The examples of `bake/README.md`, compiled by `cargo test --doc` so that they stay true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeExamples;
