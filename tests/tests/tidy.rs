@@ -210,7 +210,8 @@ fn no_source_file_is_over_the_line_limit_before_its_tests() {
 // ---------------------------------------------------------------------------------------------
 
 fn cargo() -> Command {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    // The cargo running the tests; else the one that built them.
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| env!("CARGO").into());
     let mut c = Command::new(cargo);
     c.current_dir(root());
     c

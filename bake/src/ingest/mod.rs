@@ -4,9 +4,11 @@
 //!
 //! * **OpenVDB** (`.vdb`, one file per frame, e.g. Mantaflow's `fluid_data_0016.vdb`), read with
 //!   `vdb-rs` 0.6 behind a defensive header parser and a panic guard (what vdb-rs does and does
-//!   not check is documented at the top of `ingest/vdb.rs`). The named float grid (default `density`) is read; its active voxels and
-//!   active tiles are the data, inactive voxels are 0. Frames are baked over the **union** of the
-//!   active bounding boxes of all frames ([`Sequence::union_box`], [`Sequence::index_origin`]).
+//!   not check is documented at the top of `ingest/vdb/mod.rs`). The named float grid (default
+//!   `density`) is read; its active voxels and active tiles are the data, inactive voxels are 0
+//!   (the grid's background value is kept in [`Sequence::background`]). Frames are baked over
+//!   the **union** of the active bounding boxes of all frames ([`Sequence::union_box`],
+//!   [`Sequence::index_origin`]).
 //! * **NumPy** (`.npy`), 3-D arrays of `f4`, `f8`, `f2` or `u1` (u8 is mapped to `v / 255`).
 //!   Axis convention: a C-ordered array is indexed `arr[z][y][x]` (shape `(nz, ny, nx)`, the
 //!   contract's "zyx"); a Fortran-ordered array with shape `(a, b, c)` stores its *first* axis
@@ -27,13 +29,12 @@
 //! Memory: NumPy/raw frames are decoded straight into their final dense arrays. A VDB frame is
 //! first densified over its *own* active bounding box, then copied into the union box and the
 //! own-box copy dropped, so the peak stays below about twice the dense f32 sequence.
-
 //!
-//! Code map: `inputs` (paths, folders, globs → ordered frame files), `npy`,
-//! `raw` and `vdb` (one decoder per kind; `vdb` is the only caller of vdb-rs, behind its panic
-//! guard), `values` (per-frame validation and clamping), `union` (VDB frames aligned on the union
-//! of their active boxes), `error` ([`IngestError`]), and here the options, the [`Sequence`] and
-//! [`load_sequence`], which runs them.
+//! Code map: `inputs` (paths, folders, globs → ordered frame files), `npy`, `raw` and `vdb` (one
+//! decoder per kind; `vdb` is the only caller of vdb-rs), `guard` (the panic boundary around
+//! vdb-rs and npyz), `values` (per-frame validation and clamping), `union` (VDB frames aligned on
+//! the union of their active boxes), `error` ([`IngestError`]), and here the options, the
+//! [`Sequence`] and [`load_sequence`], which runs them.
 
 mod error;
 mod guard;

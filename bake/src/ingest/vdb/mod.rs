@@ -22,8 +22,8 @@
 //!   We fill the whole extent `[p, p + e)`.
 //! * It reads and **discards root-level tiles** (4096³ each) and the background value. Our own
 //!   root-header parse keeps them: active root tiles become part of the data (and are then far
-//!   beyond [`super::MAX_FRAME_VOXELS`]), a nonzero background gives a warning and a non-finite one an error (inactive voxels
-//!   are read as 0).
+//!   beyond [`super::MAX_FRAME_VOXELS`]); the background is kept in the frame (inactive voxels
+//!   are read as 0), a nonzero one gives a warning and a non-finite one an error.
 //! * Only the `UniformScaleMap`, `UniformScaleTranslateMap` and `ScaleTranslateMap` transforms
 //!   are supported by vdb-rs; others are refused before vdb-rs would panic on them.
 //!
