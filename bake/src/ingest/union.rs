@@ -46,7 +46,8 @@ pub(super) fn load_vdb_frame(
     })
 }
 
-/// Cross-frame checks for VDB frames (transforms), the union box, and placement into it.
+/// Cross-frame checks for VDB frames (one transform; a differing background is a warning), the
+/// union box, and placement into it.
 pub(super) fn assemble_vdb(
     paths: &[PathBuf],
     opts: &IngestOptions,
