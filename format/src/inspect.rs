@@ -3,6 +3,7 @@
 use serde::Serialize;
 
 use crate::meta::{ChannelKind, SourceInfo};
+use crate::playback;
 use crate::reader::Package;
 
 /// One section as listed by inspect.
@@ -37,8 +38,9 @@ pub struct TransitionStats {
     pub component_nodes: usize,
     /// Distinct frames shown by endless playback.
     pub reachable_frames: u32,
-    /// Expected output frames between two real leaps, for a walk in the component weighted
-    /// uniformly over its nodes: interval / mean leap probability per decision.
+    /// Expected output frames between two real leaps during endless playback:
+    /// [`playback::mean_frames_between_leaps`] (from the stationary distribution of the decision
+    /// chain); infinite (JSON `null`) when the component never leaps.
     pub expected_segment_length: f64,
 }
 
@@ -118,17 +120,7 @@ impl Inspection {
                 .filter(|&&j| j as usize != i)
                 .count()
         };
-        let leap_prob = |i: usize| -> f64 {
-            let r = &t.rows[i];
-            r.targets
-                .iter()
-                .zip(&r.probs)
-                .filter(|(&j, _)| j as usize != i)
-                .map(|(_, &pr)| pr as f64)
-                .sum()
-        };
         let cn = comp.len().max(1) as f64;
-        let mean_leap_p = comp.iter().map(|&i| leap_prob(i)).sum::<f64>() / cn;
         Inspection {
             format_version: format!("{}.{}", p.header().version_major, p.header().version_minor),
             file_bytes: p.file_len(),
@@ -166,11 +158,11 @@ impl Inspection {
                 max_leaps_per_row: (0..n).map(leaps).max().unwrap_or(0),
                 component_nodes: comp.len(),
                 reachable_frames: t.reachable_frames,
-                expected_segment_length: if mean_leap_p > 0.0 {
-                    m.interval as f64 / mean_leap_p
-                } else {
-                    f64::INFINITY
-                },
+                expected_segment_length: playback::mean_frames_between_leaps(
+                    t,
+                    m.interval as usize,
+                )
+                .unwrap_or(f64::INFINITY),
             },
         }
     }

@@ -17,6 +17,7 @@ pub mod error;
 pub mod inspect;
 pub mod layout;
 pub mod meta;
+pub mod playback;
 #[allow(unsafe_code)]
 mod reader;
 #[doc(hidden)]

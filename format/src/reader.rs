@@ -456,7 +456,7 @@ impl Package {
         decode_limit(&ts)?;
         let transitions: TransitionTable = postcard::from_bytes(slice(&ts))
             .map_err(|e| bad("TRAN", ts.offset, format!("cannot decode transitions: {e}")))?;
-        validate::transitions(&path, &transitions, n)?;
+        validate::transitions(&path, &transitions, n, meta.interval as usize)?;
         // Summaries (optional).
         let summaries = match find(kind::SUMM) {
             None => None,

@@ -99,7 +99,8 @@ pub fn test_planes(spec: &TestSpec) -> Vec<[Vec<u8>; 2]> {
         .collect()
 }
 
-/// A valid transition table for n frames and interval 1.
+/// A playable transition table for n ≥ 3 frames and interval 1 (fewer frames have no legal
+/// choice that keeps playback going, see [`crate::playback`]).
 pub fn test_transitions(n: u32) -> TransitionTable {
     let rows = (0..n)
         .map(|i| {

@@ -162,65 +162,8 @@ pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits) -> Resul
     Ok(())
 }
 
-/// Check a transition table against the frame count.
-pub fn transitions(path: &Path, t: &TransitionTable, n: usize) -> Result<()> {
-    let s = "TRAN";
-    if t.rows.len() != n || t.in_component.len() != n {
-        return Err(bad(
-            path,
-            s,
-            format!(
-                "{} rows and {} component flags for {n} frames",
-                t.rows.len(),
-                t.in_component.len()
-            ),
-        ));
-    }
-    for (i, r) in t.rows.iter().enumerate() {
-        if r.targets.len() != r.probs.len() {
-            return Err(bad(
-                path,
-                s,
-                format!("row {i}: targets and probabilities differ in length"),
-            ));
-        }
-        if r.targets.iter().any(|&j| j as usize >= n) {
-            return Err(bad(path, s, format!("row {i}: target outside 0..{n}")));
-        }
-        if r.targets.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(bad(
-                path,
-                s,
-                format!("row {i}: targets not strictly ascending"),
-            ));
-        }
-        if r.probs.iter().any(|p| !(p.is_finite() && *p >= 0.0)) {
-            return Err(bad(
-                path,
-                s,
-                format!("row {i}: probability not finite and ≥ 0"),
-            ));
-        }
-        if !r.probs.is_empty() {
-            let sum: f64 = r.probs.iter().map(|&p| p as f64).sum();
-            if (sum - 1.0).abs() > 1e-3 {
-                return Err(bad(path, s, format!("row {i}: probabilities sum to {sum}")));
-            }
-        }
-        if t.in_component[i] && r.targets.is_empty() {
-            return Err(bad(
-                path,
-                s,
-                format!("row {i}: in the component but has no choice"),
-            ));
-        }
-    }
-    if t.reachable_frames as usize > n {
-        return Err(bad(
-            path,
-            s,
-            format!("{} reachable frames of {n}", t.reachable_frames),
-        ));
-    }
-    Ok(())
+/// Check a transition table against the frame count `n` and interval `m`: the playback contract's
+/// [`crate::playback::check_table`], so that a package that opens is playable.
+pub fn transitions(path: &Path, t: &TransitionTable, n: usize, m: usize) -> Result<()> {
+    crate::playback::check_table(t, n, m).map_err(|e| bad(path, "TRAN", e.to_string()))
 }

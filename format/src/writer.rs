@@ -397,7 +397,12 @@ impl PackageWriter {
                 ),
             ));
         }
-        validate::transitions(&self.final_path, transitions, n as usize)?;
+        validate::transitions(
+            &self.final_path,
+            transitions,
+            n as usize,
+            self.meta.interval as usize,
+        )?;
         if let Some(s) = summaries {
             if s.len() != n as usize {
                 return Err(invalid(

@@ -27,7 +27,7 @@ proptest! {
     #[test]
     fn round_trip(
         dims in prop::array::uniform3(1u32..9),
-        frames in 1u32..5,
+        frames in 3u32..6,
         b0 in prop_oneof![Just(8u8), Just(16u8)],
         b1 in prop_oneof![Just(8u8), Just(16u8)],
         cs in 1u32..9,
@@ -196,7 +196,7 @@ fn every_byte_change_and_truncation_is_detected() {
     let path = dir.path().join("small.cloudloop");
     let spec = TestSpec {
         dims: [3, 2, 3],
-        frames: 2,
+        frames: 3,
         ..Default::default()
     };
     write_test_package(&path, &spec).unwrap();
@@ -334,4 +334,51 @@ fn golden_package() {
         "format drifted: bump the version or regenerate"
     );
     assert_eq!(read_back(&p), planes);
+}
+
+/// A package whose checksums are intact but whose transition table breaks the playback contract
+/// for its interval is refused at open, naming the file, the section and the row: an opened
+/// package is playable.
+#[test]
+fn open_refuses_an_unplayable_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.cloudloop");
+    let spec = TestSpec {
+        frames: 6,
+        ..Default::default()
+    };
+    write_test_package(&path, &spec).unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let p = Package::from_bytes(bytes.clone(), "ok").unwrap();
+    // Rewrite META with interval 2 (the table is built for interval 1) and fix the checksums
+    // that cover it: the section's, the section table's, the header's.
+    let (k, sec) = p
+        .sections()
+        .iter()
+        .enumerate()
+        .find(|(_, s)| s.kind == *b"META")
+        .map(|(k, s)| (k, *s))
+        .unwrap();
+    let mut meta = p.meta().clone();
+    meta.interval = 2;
+    let enc = postcard::to_stdvec(&meta).unwrap();
+    assert_eq!(enc.len() as u64, sec.length);
+    bytes[sec.offset as usize..][..enc.len()].copy_from_slice(&enc);
+    let mut entry = sec;
+    entry.crc = crc32fast::hash(&enc);
+    let h = *p.header();
+    let at = h.table_offset as usize + k * h.table_entry_len as usize;
+    bytes[at..at + 32].copy_from_slice(&entry.encode());
+    let table_len = (h.table_count * h.table_entry_len) as usize;
+    let mut h2 = h;
+    h2.table_crc = crc32fast::hash(&bytes[h.table_offset as usize..][..table_len]);
+    bytes[..64].copy_from_slice(&h2.encode());
+    std::fs::write(&path, &bytes).unwrap();
+    let e = Package::open(&path).unwrap_err().to_string();
+    assert!(
+        e.starts_with(&*path.to_string_lossy())
+            && e.contains("TRAN")
+            && e.contains("row 4, target 4"),
+        "{e}"
+    );
 }

@@ -4,7 +4,7 @@
 //! cargo run --manifest-path fuzz/Cargo.toml --example seeds
 //!
 //! Every package is at least ~7 pages (header, sections and raw planes are 4 KiB aligned), so
-//! three seeds keep the corpus under 100 KB. `write_test_package`'s noisy planes do not compress
+//! three seeds keep the corpus near 100 KB (3 frames each: fewer have no playable table). `write_test_package`'s noisy planes do not compress
 //! at these sizes (the writer then stores chunks raw), so the zstd seeds are written with the
 //! same metadata and transitions but smooth planes, which makes every chunk a real zstd frame.
 
@@ -67,14 +67,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut written: Vec<PathBuf> = Vec::new();
     for (name, s) in [
         ("zstd-8bit", spec([16, 12, 6], 3, [8, 8], 2, Codec::Zstd)),
-        ("zstd-16bit", spec([12, 10, 5], 2, [16, 16], 2, Codec::Zstd)),
+        ("zstd-16bit", spec([12, 10, 5], 3, [16, 16], 2, Codec::Zstd)),
     ] {
         let path = dir.join(format!("{name}.cloudloop"));
         write_smooth(&path, &s)?;
         written.push(path);
     }
     let path = dir.join("raw-16-8bit.cloudloop");
-    write_test_package(&path, &spec([5, 4, 3], 1, [16, 8], 2, Codec::Raw))?;
+    write_test_package(&path, &spec([5, 4, 3], 3, [16, 8], 2, Codec::Raw))?;
     written.push(path);
     for path in written {
         let pkg = Package::open(&path)?;

@@ -3,18 +3,14 @@
 //!
 //! # The walk
 //!
-//! A package has n frames, leap interval m and a [`TransitionTable`]. Row `i` lists the choices at
-//! a *decision point* whose natural continuation is source frame `i`; `targets[k] == i` means "no
-//! leap". Choosing `j` at node `i`, decided for output frame `l` (which would show `i`):
-//!
-//! * `j != i` (a leap): output frame `l - k`, `k = 1..m-1`, shows `w·V_{i-k} + (1-w)·V_{j-k}`
-//!   with `w = k/m` (eq. 2, see [`crate::blend::crossfade`]); frame `l - m` shows `V_{i-m}` alone;
-//!   frame `l` shows `V_j`, then `V_{j+1}`, ...
-//! * `j == i`: nothing is blended; output continues `V_i, V_{i+1}, ...`.
-//!
-//! Either way the next decision node is `j + m`, at output frame `l + m`. The choice for output
-//! frame `l` is drawn when output frame `l - m` is produced (the frame that shows the previous
-//! landing), so the blends before `l` already know their second source.
+//! The semantics of a transition table (legal choices, the frames a choice shows, the crossfade
+//! of eq. 2 around a leap, the next decision node `j + m`) are the playback contract,
+//! [`cloudloop_format::playback`]. Choosing `j` at node `i` for output frame `l`: a leap shows
+//! `w·V_{i-k} + (1-w)·V_{j-k}`, `w = k/m`, at frames `l - k`, `k = 1..m-1` (see
+//! [`crate::blend::crossfade`]), then `V_j` at frame `l`; the next decision is node `j + m` at
+//! frame `l + m`. The choice for output frame `l` is drawn when output frame `l - m` is produced
+//! (the frame that shows the previous landing), so the blends before `l` already know their
+//! second source.
 //!
 //! # Start
 //!
@@ -36,6 +32,7 @@
 //! so the stream is the same on every platform and version of this crate's dependencies that
 //! keep ChaCha8 as specified.
 
+use cloudloop_format::playback::{self, TableError};
 use cloudloop_format::{Package, TransitionTable};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -73,50 +70,24 @@ pub struct Decision {
     pub choice: u32,
 }
 
-/// Why a table cannot be played.
+/// Why a schedule cannot be built.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ScheduleError {
-    #[error("leap interval m is 0")]
-    ZeroInterval,
-    #[error(
-        "the transition table has {rows} rows and {flags} component flags for {frames} frames"
-    )]
-    TableSize {
-        rows: usize,
-        flags: usize,
-        frames: u32,
-    },
+    /// The table breaks the playback contract ([`playback::check_table`]).
+    #[error("transition table: {0}")]
+    Table(#[from] TableError),
     #[error("start frame {start} is outside 0..{frames}")]
     StartOutOfRange { start: u32, frames: u32 },
-    #[error("no decision node is in the kept component: endless playback is impossible")]
-    NoComponent,
-    #[error("transition row {row} is in the component but has no targets")]
-    EmptyRow { row: u32 },
-    #[error("transition row {row} has {targets} targets but {probs} probabilities")]
-    RowLength {
-        row: u32,
-        targets: usize,
-        probs: usize,
-    },
-    #[error(
-        "transition row {row}, target {target}: {reason} (frames {frames}, interval {interval})"
-    )]
-    BadTarget {
-        row: u32,
-        target: u32,
-        reason: &'static str,
-        frames: u32,
-        interval: u32,
-    },
 }
 
 /// The endless output schedule: an infinite [`Iterator`] of [`FrameSpec`]s.
 ///
 /// Construction copies what it needs from the table (in-component rows as flat target and
-/// cumulative-probability arrays) and validates every in-component target against the
-/// semantics, so the walk can never index outside `0..n` or leave the component. After that,
-/// [`Schedule::next_spec`] does no allocation and cannot fail.
+/// cumulative-probability arrays). The table satisfies the playback contract
+/// ([`playback::check_table`]: checked by [`Schedule::new`], and by [`Package::open`] for
+/// [`Schedule::for_package`]), so the walk can never index outside `0..n` or leave the
+/// component. After that, [`Schedule::next_spec`] does no allocation and cannot fail.
 #[derive(Debug, Clone)]
 pub struct Schedule {
     n: u32,
@@ -140,7 +111,8 @@ pub struct Schedule {
 }
 
 impl Schedule {
-    /// Build the schedule for `table` (n = `frames` rows), interval `m`, `seed`, `start`.
+    /// Build the schedule for `table` (n = `frames` rows), interval `m`, `seed`, `start`; the
+    /// table is checked against the playback contract first.
     pub fn new(
         table: &TransitionTable,
         frames: u32,
@@ -148,44 +120,41 @@ impl Schedule {
         seed: u64,
         start: u32,
     ) -> Result<Schedule, ScheduleError> {
+        playback::check_table(table, frames as usize, interval as usize)?;
+        Schedule::checked(table, frames, interval, seed, start)
+    }
+
+    /// The schedule of `pkg`'s own transition table (checked when the package was opened).
+    pub fn for_package(pkg: &Package, seed: u64, start: u32) -> Result<Schedule, ScheduleError> {
+        let meta = pkg.meta();
+        Schedule::checked(pkg.transitions(), meta.frames, meta.interval, seed, start)
+    }
+
+    /// [`Schedule::new`] for a table that satisfies [`playback::check_table`].
+    fn checked(
+        table: &TransitionTable,
+        frames: u32,
+        interval: u32,
+        seed: u64,
+        start: u32,
+    ) -> Result<Schedule, ScheduleError> {
         let (n, m) = (frames, interval);
-        if m == 0 {
-            return Err(ScheduleError::ZeroInterval);
-        }
-        if table.rows.len() != n as usize || table.in_component.len() != n as usize {
-            return Err(ScheduleError::TableSize {
-                rows: table.rows.len(),
-                flags: table.in_component.len(),
-                frames: n,
-            });
-        }
         if start >= n {
             return Err(ScheduleError::StartOutOfRange { start, frames: n });
         }
         let comp = &table.in_component;
         let smallest_from = |from: u64| (from..n as u64).find(|&d| comp[d as usize]);
-        let first_node = smallest_from(0).ok_or(ScheduleError::NoComponent)? as u32;
+        // check_table guarantees a component node.
+        let first_node = smallest_from(0).unwrap_or(0) as u32;
 
         let mut offsets = Vec::with_capacity(n as usize + 1);
         let mut targets = Vec::new();
         let mut cumulative = Vec::new();
         offsets.push(0u32);
-        for (i, row) in table.rows.iter().enumerate() {
-            let i = i as u32;
-            if comp[i as usize] {
-                if row.targets.is_empty() {
-                    return Err(ScheduleError::EmptyRow { row: i });
-                }
-                if row.targets.len() != row.probs.len() {
-                    return Err(ScheduleError::RowLength {
-                        row: i,
-                        targets: row.targets.len(),
-                        probs: row.probs.len(),
-                    });
-                }
+        for (row, &inside) in table.rows.iter().zip(comp) {
+            if inside {
                 let mut sum = 0f64;
                 for (&j, &p) in row.targets.iter().zip(&row.probs) {
-                    check_target(comp, n, m, i, j)?;
                     sum += p as f64;
                     targets.push(j);
                     cumulative.push(sum);
@@ -238,12 +207,6 @@ impl Schedule {
         };
         s.first = s.pending;
         Ok(s)
-    }
-
-    /// The schedule of `pkg`'s own transition table.
-    pub fn for_package(pkg: &Package, seed: u64, start: u32) -> Result<Schedule, ScheduleError> {
-        let meta = pkg.meta();
-        Schedule::new(pkg.transitions(), meta.frames, meta.interval, seed, start)
     }
 
     /// One uniform draw and the row's choice (see the module docs: a stable contract).
@@ -345,39 +308,6 @@ impl Iterator for Schedule {
     }
 }
 
-/// A target `j` of in-component row `i` must keep the walk inside `0..n` and in the component.
-fn check_target(comp: &[bool], n: u32, m: u32, i: u32, j: u32) -> Result<(), ScheduleError> {
-    let bad = |reason| {
-        Err(ScheduleError::BadTarget {
-            row: i,
-            target: j,
-            reason,
-            frames: n,
-            interval: m,
-        })
-    };
-    let (n64, m64) = (n as u64, m as u64);
-    if j >= n {
-        return bad("target outside the frames");
-    }
-    if j == i {
-        if i as u64 + m64 > n64 - 1 {
-            return bad("no leap needs i + m <= n - 1");
-        }
-    } else {
-        if i < m {
-            return bad("a leap needs i >= m");
-        }
-        if j < m || j as u64 + m64 > n64 - 1 {
-            return bad("a leap target needs m <= j <= n - 1 - m");
-        }
-    }
-    if !comp[(j + m) as usize] {
-        return bad("the next decision node j + m is outside the component");
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -445,7 +375,7 @@ mod tests {
         let t = table();
         assert_eq!(
             Schedule::new(&t, 12, 0, 0, 0).unwrap_err(),
-            ScheduleError::ZeroInterval
+            ScheduleError::Table(TableError::ZeroInterval)
         );
         assert!(matches!(
             Schedule::new(&t, 12, 2, 0, 12),
@@ -453,37 +383,37 @@ mod tests {
         ));
         assert!(matches!(
             Schedule::new(&t, 13, 2, 0, 0),
-            Err(ScheduleError::TableSize { .. })
+            Err(ScheduleError::Table(TableError::TableSize { .. }))
         ));
         let mut none = t.clone();
         none.in_component = vec![false; 12];
         assert_eq!(
             Schedule::new(&none, 12, 2, 0, 0).unwrap_err(),
-            ScheduleError::NoComponent
+            ScheduleError::Table(TableError::NoComponent)
         );
         // A leap whose next node leaves the component.
         let mut out = t.clone();
         out.rows[9] = row(&[1, 6], &[0.5, 0.5]);
         assert!(matches!(
             Schedule::new(&out, 12, 2, 0, 0),
-            Err(ScheduleError::BadTarget {
+            Err(ScheduleError::Table(TableError::BadTarget {
                 row: 9,
                 target: 1,
                 ..
-            })
+            }))
         ));
         // "No leap" too close to the end.
         let mut end = t.clone();
         end.rows[10] = row(&[10], &[1.0]);
         assert!(matches!(
             Schedule::new(&end, 12, 2, 0, 0),
-            Err(ScheduleError::BadTarget { row: 10, .. })
+            Err(ScheduleError::Table(TableError::BadTarget { row: 10, .. }))
         ));
         let mut empty = t;
         empty.rows[5] = row(&[], &[]);
         assert_eq!(
             Schedule::new(&empty, 12, 2, 0, 0).unwrap_err(),
-            ScheduleError::EmptyRow { row: 5 }
+            ScheduleError::Table(TableError::EmptyRow { row: 5 })
         );
     }
 

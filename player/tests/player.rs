@@ -291,17 +291,13 @@ fn unplayable_tables_and_bad_buffers_are_errors() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.cloudloop");
     common::write(&path, &Opts::default());
-    // A table valid for m = 1 (component from node 2) in an m = 3 package: row 2 leaps
-    // although a leap needs i >= m.
-    let path3 = dir.path().join("bad3.cloudloop");
+    // A table valid for m = 1 (component from node 2) cannot be written into an m = 3 package:
+    // row 2 leaps although a leap needs i >= m. (Opening such a file fails the same check:
+    // format/tests/package.rs, `open_refuses_an_unplayable_table`.)
     let t = common::table(30, 1, 2, 29, 5);
     assert!(t.rows[2].targets.iter().any(|&j| j != 2));
-    common::write_with(&path3, &Opts::default(), t);
-    let e = Player::open(&path3).unwrap_err().to_string();
-    assert!(
-        e.contains("bad3.cloudloop") && e.contains("cannot play") && e.contains("row"),
-        "{e}"
-    );
+    let e = Schedule::new(&t, 30, 3, 0, 0).unwrap_err().to_string();
+    assert!(e.contains("row 2"), "{e}");
     // A wrong-length output buffer.
     let mut p = Player::open(&path).unwrap();
     let f = p.next_frame().unwrap();

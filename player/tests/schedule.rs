@@ -230,3 +230,44 @@ fn errors_instead_of_panics() {
     let e = Schedule::new(&t, 30, 7, 0, 0).unwrap_err();
     assert!(e.to_string().contains("row"), "{e}");
 }
+
+/// inspect's "expected segment length" is the long-run number of output frames per leap: compare
+/// it with a count over a long stream of the package's own schedule.
+#[test]
+fn inspect_expected_segment_length_matches_a_long_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    for (lo, hi, seed) in [(6, 29, 11), (3, 29, 4), (9, 20, 7)] {
+        let path = dir.path().join(format!("t{seed}.cloudloop"));
+        let o = common::Opts {
+            frames: 30,
+            interval: 3,
+            lo,
+            hi,
+            seed,
+            ..common::Opts::default()
+        };
+        common::write(&path, &o);
+        let pkg = cloudloop_format::Package::open(&path).unwrap();
+        let expected = cloudloop_format::Inspection::of(&pkg)
+            .transitions
+            .expected_segment_length;
+        let mut s = Schedule::for_package(&pkg, 12345, 0).unwrap();
+        let (mut leaps, mut first, mut last) = (0u64, None, 0u64);
+        for _ in 0..200_000 {
+            let d = s.pending_decision();
+            if s.position() == d.frame {
+                first.get_or_insert(d.frame);
+                last = d.frame;
+                leaps += (d.choice != d.node) as u64;
+            }
+            s.next_spec();
+        }
+        let measured = (last - first.unwrap()) as f64 / leaps as f64;
+        eprintln!("lo {lo} hi {hi}: inspect {expected:.3}, stream {measured:.3} ({leaps} leaps)");
+        assert!(leaps > 5000, "{leaps} leaps");
+        assert!(
+            (measured - expected).abs() < 0.02 * expected,
+            "inspect says {expected} frames per leap, a 200 000-frame stream shows {measured}"
+        );
+    }
+}
