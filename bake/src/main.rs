@@ -71,7 +71,7 @@ struct Args {
     /// Leap interval m: a leap may happen every m frames, crossfaded over m frames (eq. 2).
     #[arg(long, default_value_t = pipeline::DEFAULT_INTERVAL)]
     interval: usize,
-    /// sigma as a multiple of the mean nonzero window cost D' (P ∝ exp(-D'/sigma)).
+    /// sigma as a multiple of the mean nonzero window cost D' (P ∝ exp(-F/sigma), F = D' + future cost).
     #[arg(long)]
     sigma: Option<f64>,
     /// Drop transitions less likely than this, then renormalise.

@@ -8,7 +8,9 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use cloudloop_format::{encode_chunk, Codec, FrameSummary, Metadata, PackageWriter};
+use cloudloop_format::{
+    encode_chunk, index_to_world, Codec, FrameSummary, Metadata, PackageWriter,
+};
 
 use crate::attenuation;
 use crate::distance;
@@ -300,6 +302,9 @@ pub fn bake(
         chunk_slices: chunk_slices as u32,
         sources: seq.sources.clone(),
         tool_version: tool_version(),
+        index_to_world: index_to_world(seq.index_origin, seq.voxel_size, seq.translation),
+        background: seq.background,
+        bake_options: crate::record::options_record(opts),
     };
     let mut writer = PackageWriter::create(out, &meta)?;
     let mut l = vec![0f32; voxels];

@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-use crate::meta::{ChannelKind, SourceInfo};
+use crate::meta::{BakeOption, SourceInfo};
 use crate::playback;
 use crate::reader::Package;
 
@@ -54,6 +54,12 @@ pub struct Inspection {
     pub axis_order: String,
     pub index_origin: [i32; 3],
     pub voxel_size: [f64; 3],
+    /// Row-major voxel index → world affine map (format 1.1; derived for 1.0 packages).
+    pub index_to_world: [[f64; 4]; 4],
+    /// The source grid's background value.
+    pub background: f32,
+    /// The canonical record of the bake options (empty for 1.0 packages).
+    pub bake_options: Vec<BakeOption>,
     pub sun_direction: [f32; 3],
     pub extinction: f32,
     pub interval: u32,
@@ -98,10 +104,7 @@ impl Inspection {
                     }
                 }
                 ChannelStats {
-                    name: match info.kind {
-                        ChannelKind::Density => "density".into(),
-                        ChannelKind::Attenuation => "attenuation".into(),
-                    },
+                    name: info.kind.name(),
                     bits: info.bits,
                     scale: info.scale,
                     raw_bytes: raw,
@@ -129,6 +132,9 @@ impl Inspection {
             axis_order: m.axis_order.clone(),
             index_origin: m.index_origin,
             voxel_size: m.voxel_size,
+            index_to_world: m.index_to_world,
+            background: m.background,
+            bake_options: m.bake_options.clone(),
             sun_direction: m.sun_direction,
             extinction: m.extinction,
             interval: m.interval,
@@ -184,6 +190,8 @@ impl Inspection {
         );
         let _ = writeln!(s, "index origin    {:?}", self.index_origin);
         let _ = writeln!(s, "voxel size      {:?}", self.voxel_size);
+        let _ = writeln!(s, "index to world  {:?}", self.index_to_world);
+        let _ = writeln!(s, "background      {}", self.background);
         let _ = writeln!(s, "sun direction   {:?}", self.sun_direction);
         let _ = writeln!(s, "extinction      {}", self.extinction);
         let _ = writeln!(s, "interval m      {}", self.interval);
@@ -199,6 +207,20 @@ impl Inspection {
             self.chunk_slices, self.chunks_per_plane
         );
         let _ = writeln!(s, "tool            {}", self.tool_version);
+        let options: Vec<String> = self
+            .bake_options
+            .iter()
+            .map(|o| format!("{}={}", o.key, o.value))
+            .collect();
+        let _ = writeln!(
+            s,
+            "bake options    {}",
+            if options.is_empty() {
+                "(not recorded)".to_string()
+            } else {
+                options.join(" ")
+            }
+        );
         let _ = writeln!(s, "sections:");
         for sec in &self.sections {
             let _ = writeln!(

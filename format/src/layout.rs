@@ -9,7 +9,7 @@ pub const MAGIC: [u8; 8] = *b"CLDLOOP\x1a";
 /// Major version written by this crate. A reader refuses any other major version.
 pub const VERSION_MAJOR: u16 = 1;
 /// Minor version written by this crate. A reader accepts any minor version of its major.
-pub const VERSION_MINOR: u16 = 0;
+pub const VERSION_MINOR: u16 = 1;
 /// Length of the fixed header written by this version (a newer minor may write a longer one).
 pub const HEADER_LEN: usize = 64;
 /// Length of one section-table entry.

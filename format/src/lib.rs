@@ -10,7 +10,7 @@
 //! * [`Package`]: validated open, borrowed views, checksummed bounded decode, [`Package::verify`].
 //!
 //! This crate has no thread pool and no CLI dependency; the only `unsafe` is the documented
-//! memory map in `reader.rs`.
+//! memory map in `reader/mmap.rs`.
 #![deny(unsafe_code)]
 
 pub mod error;
@@ -18,7 +18,6 @@ pub mod inspect;
 pub mod layout;
 pub mod meta;
 pub mod playback;
-#[allow(unsafe_code)]
 mod reader;
 #[doc(hidden)]
 pub mod testing;
@@ -29,8 +28,6 @@ pub use error::{Error, Result};
 pub use inspect::Inspection;
 pub use layout::{ChunkRecord, Codec, Header, SectionEntry};
 pub use meta::*;
-pub use reader::{
-    channel_name, Chunk, Damage, Decoder, OpenOptions, Package, ReadMode, VerifyReport,
-};
+pub use reader::{Chunk, Damage, Decoder, OpenOptions, Package, ReadMode, VerifyReport};
 pub use validate::Limits;
 pub use writer::{encode_chunk, EncodedChunk, PackageWriter};

@@ -79,6 +79,19 @@ pub fn test_metadata(spec: &TestSpec) -> Metadata {
             })
             .collect(),
         tool_version: "cloudloop-format tests".into(),
+        index_to_world: index_to_world([-3, 0, 7], [0.125; 3], [1.5, -2.0, 0.25]),
+        background: 0.0,
+        bake_options: [
+            ("bits", "8"),
+            ("codec", "zstd"),
+            ("interval", "1"),
+            ("level", "3"),
+        ]
+        .map(|(key, value)| BakeOption {
+            key: key.into(),
+            value: value.into(),
+        })
+        .to_vec(),
     }
 }
 

@@ -114,29 +114,31 @@ pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits) -> Resul
     if m.interval == 0 {
         return Err(bad(path, s, "leap interval 0".into()));
     }
-    let kinds: Vec<ChannelKind> = m.channels.iter().map(|c| c.kind).collect();
-    if kinds != [ChannelKind::Density, ChannelKind::Attenuation] {
+    channels(path, m)?;
+    let t = &m.index_to_world;
+    if t.iter().flatten().any(|v| !v.is_finite()) || t[3] != [0.0, 0.0, 0.0, 1.0] || det3(t) == 0.0
+    {
         return Err(bad(
             path,
             s,
-            format!("channels {kinds:?} (expected [Density, Attenuation])"),
+            format!("index-to-world transform {t:?} is not an invertible affine map"),
         ));
     }
-    for c in &m.channels {
-        if c.bits != 8 && c.bits != 16 {
-            return Err(bad(
-                path,
-                s,
-                format!("{:?} channel has {} bits", c.kind, c.bits),
-            ));
-        }
-        if !(c.scale.is_finite() && c.scale > 0.0) {
-            return Err(bad(
-                path,
-                s,
-                format!("{:?} channel scale {}", c.kind, c.scale),
-            ));
-        }
+    if !m.background.is_finite() {
+        return Err(bad(path, s, format!("background value {}", m.background)));
+    }
+    if let Some(w) = m.bake_options.windows(2).find(|w| w[0].key >= w[1].key) {
+        return Err(bad(
+            path,
+            s,
+            format!(
+                "bake options not sorted by unique key ({:?} before {:?})",
+                w[0].key, w[1].key
+            ),
+        ));
+    }
+    if m.bake_options.iter().any(|o| o.key.is_empty()) {
+        return Err(bad(path, s, "bake option with an empty key".into()));
     }
     if m.chunk_slices == 0 || m.chunk_slices > m.dims[2] {
         return Err(bad(
@@ -160,6 +162,72 @@ pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits) -> Resul
         ));
     }
     Ok(())
+}
+
+/// The channel rule (see [`ChannelKind`]): channel 0 is density, channel 1 attenuation; further
+/// channels are of other kinds, and a kind this version does not know must be ancillary. Every
+/// channel has 8 or 16 bits and a positive finite scale.
+fn channels(path: &Path, m: &Metadata) -> Result<()> {
+    let s = "META";
+    let kinds: Vec<ChannelKind> = m.channels.iter().map(|c| c.kind).collect();
+    if kinds.len() < 2 || kinds[..2] != [ChannelKind::Density, ChannelKind::Attenuation] {
+        let names: Vec<String> = kinds.iter().map(|k| k.name()).collect();
+        return Err(bad(
+            path,
+            s,
+            format!(
+                "channels [{}] (expected density, attenuation first)",
+                names.join(", ")
+            ),
+        ));
+    }
+    for (c, info) in m.channels.iter().enumerate() {
+        let name = info.kind.name();
+        match info.kind {
+            ChannelKind::Density | ChannelKind::Attenuation if c >= 2 => {
+                return Err(bad(
+                    path,
+                    s,
+                    format!("channel {c}: a second {name} channel"),
+                ));
+            }
+            ChannelKind::Unknown(code) if info.kind.is_required() => {
+                return Err(bad(
+                    path,
+                    s,
+                    format!(
+                        "channel {c} has kind {code}, which this reader does not know and \
+                         which is required to play the package (kinds below {} are required; \
+                         a newer cloudloop reads it)",
+                        ChannelKind::ANCILLARY
+                    ),
+                ));
+            }
+            _ => {}
+        }
+        if info.bits != 8 && info.bits != 16 {
+            return Err(bad(
+                path,
+                s,
+                format!("channel {c} ({name}) has {} bits", info.bits),
+            ));
+        }
+        if !(info.scale.is_finite() && info.scale > 0.0) {
+            return Err(bad(
+                path,
+                s,
+                format!("channel {c} ({name}) scale {}", info.scale),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Determinant of the linear part of an affine map.
+fn det3(t: &[[f64; 4]; 4]) -> f64 {
+    t[0][0] * (t[1][1] * t[2][2] - t[1][2] * t[2][1])
+        - t[0][1] * (t[1][0] * t[2][2] - t[1][2] * t[2][0])
+        + t[0][2] * (t[1][0] * t[2][1] - t[1][1] * t[2][0])
 }
 
 /// Check a transition table against the frame count `n` and interval `m`: the playback contract's

@@ -178,7 +178,7 @@ fn unknown_major_version_is_refused_newer_minor_is_read() {
         matches!(err, Error::UnsupportedVersion { major: 2, .. }),
         "{err}"
     );
-    assert!(err.to_string().contains("unsupported package version 2.0"));
+    assert!(err.to_string().contains("unsupported package version 2.1"));
     h.version_major = 1;
     h.version_minor = 7;
     let mut bytes = orig;
@@ -313,6 +313,8 @@ fn golden_package() {
         codec: Codec::Zstd,
         seed: 42,
     };
+    // Regenerated deliberately for format 1.1 (index_to_world, background, bake options); the
+    // 1.0 file it replaced is kept as tiny-1.0.cloudloop (`format_1_0_package_still_reads`).
     if std::env::var_os("CLOUDLOOP_UPDATE_GOLDEN").is_some() {
         write_test_package(&pkg, &spec).unwrap();
         let p = Package::open(&pkg).unwrap();
@@ -381,4 +383,96 @@ fn open_refuses_an_unplayable_table() {
             && e.contains("row 4, target 4"),
         "{e}"
     );
+}
+
+/// A format 1.0 package (the golden file before the 1.1 step, kept byte for byte) still opens,
+/// verifies and reads back; the 1.1 fields get their documented 1.0 values.
+#[test]
+fn format_1_0_package_still_reads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
+    let pkg = dir.join("tiny-1.0.cloudloop");
+    let dump = dir.join("tiny-1.0.inspect.txt");
+    let p = Package::open(&pkg).expect("1.0 package opens");
+    if std::env::var_os("CLOUDLOOP_UPDATE_GOLDEN").is_some() {
+        std::fs::write(&dump, Inspection::of(&p).to_text()).unwrap();
+    }
+    assert_eq!((p.header().version_major, p.header().version_minor), (1, 0));
+    assert!(p.verify().unwrap().is_intact());
+    let m = p.meta();
+    assert_eq!(
+        m.index_to_world,
+        index_to_world(m.index_origin, m.voxel_size, [0.0; 3])
+    );
+    assert_eq!(m.background, 0.0);
+    assert!(m.bake_options.is_empty());
+    assert_eq!(
+        Inspection::of(&p).to_text(),
+        std::fs::read_to_string(&dump).unwrap()
+    );
+    let spec = TestSpec {
+        dims: [4, 3, 5],
+        frames: 3,
+        bits: [8, 16],
+        chunk_slices: 2,
+        codec: Codec::Zstd,
+        seed: 42,
+    };
+    assert_eq!(read_back(&p), test_planes(&spec));
+}
+
+/// The channel rule: an appended channel of an unknown *ancillary* kind is read, indexed,
+/// verified and listed; one of an unknown *required* kind is refused with a message naming it.
+#[test]
+fn appended_channels_follow_the_channel_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = TestSpec::default();
+    let mut meta = test_metadata(&spec);
+    meta.channels.push(ChannelInfo {
+        kind: ChannelKind::Unknown(200),
+        bits: 8,
+        scale: 0.5,
+    });
+    let path = dir.path().join("skylight.cloudloop");
+    let mut w = PackageWriter::create(&path, &meta).unwrap();
+    let slice = (spec.dims[0] * spec.dims[1]) as usize;
+    for p in test_planes(&spec) {
+        let extra = vec![9u8; p[0].len()];
+        let planes: Vec<Vec<EncodedChunk>> = [&p[0], &p[1], &extra]
+            .iter()
+            .zip(&meta.channels)
+            .map(|(raw, c)| {
+                raw.chunks(slice * c.bytes_per_voxel() * spec.chunk_slices as usize)
+                    .map(|r| encode_chunk(r, Codec::Zstd, 3).unwrap())
+                    .collect()
+            })
+            .collect();
+        w.append_frame(&[&planes[0], &planes[1], &planes[2]])
+            .unwrap();
+    }
+    let n = spec.frames as usize;
+    w.finish(&vec![0.0; n * n], &test_transitions(spec.frames), None)
+        .unwrap();
+    let p = Package::open(&path).unwrap();
+    assert!(p.verify().unwrap().is_intact());
+    assert_eq!(p.meta().channel_index(ChannelKind::Density), Some(0));
+    assert_eq!(p.meta().channel_index(ChannelKind::Unknown(200)), Some(2));
+    assert_eq!(p.chunk(1, 2, 0).describe(), "frame 1 unknown(200) chunk 0");
+    let text = Inspection::of(&p).to_text();
+    assert!(text.contains("unknown(200)"), "{text}");
+    // A required kind this reader does not know: refused, naming the channel and kind.
+    meta.channels[2].kind = ChannelKind::Unknown(5);
+    let e = PackageWriter::create(dir.path().join("new.cloudloop"), &meta)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("channel 2 has kind 5") && e.contains("required"),
+        "{e}"
+    );
+    // Density and attenuation come first.
+    meta.channels.swap(0, 1);
+    meta.channels.truncate(2);
+    let e = PackageWriter::create(dir.path().join("new.cloudloop"), &meta)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("density, attenuation first"), "{e}");
 }

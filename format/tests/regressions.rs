@@ -1,8 +1,11 @@
 //! Fuzzing regressions and a deterministic slice of the fuzz harness.
 //!
-//! `format/tests/regressions/` holds minimized inputs that once crashed or hung the `package`
-//! fuzz target (`cargo fuzz tmin`); each must now open with a clean error or open cleanly, and
-//! survive the whole harness. The harness is the fuzz target's own code
+//! Minimized inputs that crash or hang the `package` fuzz target (`cargo fuzz tmin`) go in
+//! `format/tests/regressions/`; each must then open with a clean error or open cleanly, and
+//! survive the whole harness. No fuzzing run has found one yet, so the folder does not exist and
+//! `committed_regressions_fail_cleanly` checks nothing until the first one is committed; the seed
+//! corpus (`fuzz/corpus-seed/`, including a format 1.0 file) and the deterministic mutations
+//! below run always. The harness is the fuzz target's own code
 //! (`fuzz/src/lib.rs`, included here), so these tests check exactly what the fuzzer checks.
 
 #[allow(dead_code)]

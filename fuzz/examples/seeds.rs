@@ -3,6 +3,9 @@
 //!
 //! cargo run --manifest-path fuzz/Cargo.toml --example seeds
 //!
+//! `corpus-seed/v1.0-tiny.cloudloop` is not written here: it is a copy of the committed format 1.0
+//! file `format/tests/golden/tiny-1.0.cloudloop`, so the fuzzer also reaches the 1.0 decoding path.
+//!
 //! Every package is at least ~7 pages (header, sections and raw planes are 4 KiB aligned), so
 //! three seeds keep the corpus near 100 KB (3 frames each: fewer have no playable table). `write_test_package`'s noisy planes do not compress
 //! at these sizes (the writer then stores chunks raw), so the zstd seeds are written with the

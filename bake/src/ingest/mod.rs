@@ -118,6 +118,11 @@ pub struct Sequence {
     pub index_origin: [i32; 3],
     /// World size of a voxel: the VDB transform's voxel size, `[1, 1, 1]` for npy/raw.
     pub voxel_size: [f64; 3],
+    /// The VDB grid transform's translation (world = voxel_size * index + translation); 0 for
+    /// npy/raw.
+    pub translation: [f64; 3],
+    /// The VDB grid's background value (of the first frame); 0 for npy/raw.
+    pub background: f32,
     /// Dense f32 frames in input order, `idx = x + nx * (y + ny * z)`.
     pub frames: Vec<Vec<f32>>,
     /// One entry per frame: file name and FNV-1a 64 hash of the file bytes.
@@ -463,6 +468,7 @@ struct Loaded<B> {
 struct VdbBody {
     own: Option<vdb::OwnBox>,
     transform: vdb::Transform,
+    background: f32,
 }
 
 /// Loads, validates and aligns a sequence of frame files (see the module docs). The paths are
@@ -527,6 +533,8 @@ pub fn load_sequence(paths: &[PathBuf], opts: &IngestOptions) -> Result<Sequence
                 dims: dims0,
                 index_origin: [0; 3],
                 voxel_size: [1.0; 3],
+                translation: [0.0; 3],
+                background: 0.0,
                 frames,
                 sources,
                 warnings,
@@ -567,6 +575,7 @@ fn assemble_vdb(
     let first = &paths[0];
     let last = &paths[paths.len() - 1];
     let transform = bodies[0].transform.clone();
+    let background = bodies[0].background;
     let mut owns = Vec::with_capacity(bodies.len());
     let mut lo = [i64::MAX; 3];
     let mut hi = [i64::MIN; 3];
@@ -631,6 +640,8 @@ fn assemble_vdb(
         dims,
         index_origin: min,
         voxel_size: transform.voxel_size,
+        translation: transform.translation,
+        background,
         frames,
         sources,
         warnings,
@@ -731,6 +742,7 @@ fn load_vdb_frame(path: &Path, opts: &IngestOptions) -> Result<Loaded<VdbBody>, 
         body: VdbBody {
             own,
             transform: frame.transform,
+            background: frame.background,
         },
     })
 }

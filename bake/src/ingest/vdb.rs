@@ -99,6 +99,8 @@ pub(super) struct VdbFrame {
     /// None when the grid has no active voxels or tiles.
     pub own: Option<OwnBox>,
     pub transform: Transform,
+    /// The grid's background value (inactive voxels are read as 0; see the module docs).
+    pub background: f32,
     pub warnings: Vec<String>,
 }
 
@@ -670,6 +672,7 @@ pub(super) fn read_float_grid(
     Ok(VdbFrame {
         own,
         transform: root.transform,
+        background: root.background,
         warnings,
     })
 }

@@ -1,0 +1,274 @@
+//! Validated, memory-mapped package reader.
+//!
+//! [`Package::open`] maps the file and validates the header, the section table, every offset and
+//! length (checked arithmetic), the metadata, transition table and chunk index (their checksums
+//! included) before anything is handed out. After that, accessors return borrowed views that
+//! cannot fail; decoding a chunk checks its checksum and bounds decompression by the length the
+//! index declares (itself bounded by the grid dimensions and [`Limits`]). [`Package::verify`]
+//! checks every byte of the file.
+
+//!
+//! Layout: `parse.rs` (validation at open, in named steps), `chunk.rs` (chunk views and decode),
+//! `verify.rs` ([`Package::verify`]), `mmap.rs` (the memory map: the only `unsafe` of the crate).
+
+mod chunk;
+#[allow(unsafe_code)]
+mod mmap;
+mod parse;
+mod verify;
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::layout::{u64_at, ChunkRecord, Codec, Header, SectionEntry};
+use crate::meta::{FrameSummary, Metadata, TransitionTable};
+use crate::validate::{self, Limits};
+
+pub use chunk::{Chunk, Decoder};
+use mmap::{map_file, Storage};
+pub use verify::{Damage, VerifyReport};
+
+/// How the reader holds the file's bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ReadMode {
+    /// Memory-map the file (default): nothing is loaded until it is touched.
+    #[default]
+    Map,
+    /// Read the whole file into memory: immune to the file changing on disk, costs its size in RAM.
+    Read,
+}
+
+/// Options for [`Package::open_with`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct OpenOptions {
+    pub mode: ReadMode,
+    pub limits: Limits,
+}
+
+/// An open, validated package.
+#[derive(Debug)]
+pub struct Package {
+    path: PathBuf,
+    storage: Storage,
+    file: Option<File>,
+    header: Header,
+    sections: Vec<SectionEntry>,
+    meta: Metadata,
+    transitions: TransitionTable,
+    summaries: Option<Vec<FrameSummary>>,
+    records: Vec<ChunkRecord>,
+    dist: SectionEntry,
+    data: SectionEntry,
+}
+
+impl Package {
+    /// Map and validate the package at `path`.
+    pub fn open(path: impl AsRef<Path>) -> Result<Package> {
+        Package::open_with(path, OpenOptions::default())
+    }
+
+    /// Open with explicit [`ReadMode`] and [`Limits`].
+    pub fn open_with(path: impl AsRef<Path>, opts: OpenOptions) -> Result<Package> {
+        let path = path.as_ref().to_path_buf();
+        let io = |action: &'static str| {
+            let path = path.clone();
+            move |source| Error::Io {
+                path,
+                action,
+                source,
+            }
+        };
+        let file = File::open(&path).map_err(io("cannot open package"))?;
+        let md = file.metadata().map_err(io("cannot stat package"))?;
+        if !md.is_file() {
+            return Err(Error::Invalid {
+                path,
+                reason: "not a regular file".into(),
+            });
+        }
+        let storage = match opts.mode {
+            ReadMode::Map if md.len() > 0 => {
+                Storage::Map(map_file(&file).map_err(io("cannot map package"))?)
+            }
+            _ => Storage::Owned(std::fs::read(&path).map_err(io("cannot read package"))?),
+        };
+        let keep = matches!(storage, Storage::Map(_)).then_some(file);
+        Package::parse(path, storage, keep, &opts.limits)
+    }
+
+    /// Validate a package held in memory (used by the fuzzer and by tests). `name` appears in
+    /// error messages in place of a path.
+    pub fn from_bytes(bytes: Vec<u8>, name: &str) -> Result<Package> {
+        Package::parse(
+            PathBuf::from(name),
+            Storage::Owned(bytes),
+            None,
+            &Limits::default(),
+        )
+    }
+
+    /// The path (or name) the package was opened from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+    pub fn sections(&self) -> &[SectionEntry] {
+        &self.sections
+    }
+    pub fn meta(&self) -> &Metadata {
+        &self.meta
+    }
+    pub fn transitions(&self) -> &TransitionTable {
+        &self.transitions
+    }
+    pub fn summaries(&self) -> Option<&[FrameSummary]> {
+        self.summaries.as_deref()
+    }
+    pub fn frames(&self) -> usize {
+        self.meta.frames as usize
+    }
+    pub fn dims(&self) -> [usize; 3] {
+        self.meta.dims.map(|d| d as usize)
+    }
+    pub fn voxels(&self) -> usize {
+        self.meta.voxel_count() as usize
+    }
+    pub fn file_len(&self) -> u64 {
+        self.header.file_len
+    }
+    /// Bytes of one decoded plane of `channel`.
+    pub fn plane_len(&self, channel: usize) -> usize {
+        self.voxels() * self.meta.channels[channel].bytes_per_voxel()
+    }
+    pub fn chunks_per_plane(&self) -> usize {
+        self.meta.chunks_per_plane() as usize
+    }
+    /// Whether the bytes come from a memory map (else they were read into memory).
+    pub fn is_mapped(&self) -> bool {
+        matches!(self.storage, Storage::Map(_))
+    }
+    /// The frame-data section.
+    pub fn data_section(&self) -> SectionEntry {
+        self.data
+    }
+    /// All chunk records in file order (frame, channel, chunk).
+    pub fn records(&self) -> &[ChunkRecord] {
+        &self.records
+    }
+
+    /// D_ij (eq. 1) as stored. Panics if `i` or `j` ≥ frames (a programmer error).
+    pub fn distance(&self, i: usize, j: usize) -> f64 {
+        let n = self.frames();
+        assert!(
+            i < n && j < n,
+            "distance({i}, {j}) out of range for {n} frames"
+        );
+        let at = self.dist.offset as usize + (i * n + j) * 8;
+        f64::from_bits(u64_at(self.storage.bytes(), at))
+    }
+
+    /// The whole distance matrix, row-major.
+    pub fn distances(&self) -> Vec<f64> {
+        let s = &self.storage.bytes()[self.dist.offset as usize..][..self.dist.length as usize];
+        s.chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect()
+    }
+
+    fn record_index(&self, frame: usize, channel: usize, k: usize) -> usize {
+        let cpp = self.chunks_per_plane();
+        assert!(
+            frame < self.frames() && channel < self.meta.channels.len() && k < cpp,
+            "chunk ({frame}, {channel}, {k}) out of range"
+        );
+        (frame * self.meta.channels.len() + channel) * cpp + k
+    }
+
+    /// Chunk `k` of `channel` of `frame`. Panics on an index out of range (a programmer error:
+    /// the ranges are `frames()`, 2 channels, `chunks_per_plane()`).
+    pub fn chunk(&self, frame: usize, channel: usize, k: usize) -> Chunk<'_> {
+        let rec = self.records[self.record_index(frame, channel, k)];
+        let (z0, z1) = validate::chunk_slices(&self.meta, k);
+        Chunk {
+            path: &self.path,
+            frame,
+            channel,
+            kind: self.meta.channels[channel].kind,
+            index: k,
+            z0,
+            z1,
+            record: rec,
+            stored: &self.storage.bytes()[rec.offset as usize..][..rec.stored_len as usize],
+        }
+    }
+
+    /// Zero-copy view of a whole decoded plane, when every chunk of it is stored raw and
+    /// contiguous (always the case for a `raw` bake). Checksums are not checked here: call
+    /// [`Chunk::check`] or [`Package::verify`] where that matters.
+    pub fn plane_bytes(&self, frame: usize, channel: usize) -> Option<&[u8]> {
+        let first = self.record_index(frame, channel, 0);
+        let recs = &self.records[first..first + self.chunks_per_plane()];
+        let start = recs[0].offset;
+        let mut at = start;
+        for r in recs {
+            if r.codec != Codec::Raw || r.offset != at {
+                return None;
+            }
+            at += r.stored_len as u64;
+        }
+        Some(&self.storage.bytes()[start as usize..at as usize])
+    }
+
+    /// Decode a whole plane into `out` (length [`Package::plane_len`]), chunk by chunk.
+    pub fn decode_plane(
+        &self,
+        dec: &mut Decoder,
+        frame: usize,
+        channel: usize,
+        out: &mut [u8],
+    ) -> Result<()> {
+        if out.len() != self.plane_len(channel) {
+            return Err(Error::Invalid {
+                path: self.path.clone(),
+                reason: format!(
+                    "plane buffer of {} bytes, need {}",
+                    out.len(),
+                    self.plane_len(channel)
+                ),
+            });
+        }
+        let mut at = 0;
+        for k in 0..self.chunks_per_plane() {
+            let ch = self.chunk(frame, channel, k);
+            let n = ch.record.raw_len as usize;
+            ch.decode(dec, &mut out[at..at + n])?;
+            at += n;
+        }
+        Ok(())
+    }
+
+    /// Check that the file still has the length it had at open (one `fstat`). See the safety
+    /// notes on mapping: this is what keeps an in-place truncation from killing the process.
+    pub fn check_unchanged(&self) -> Result<()> {
+        if let Some(f) = &self.file {
+            let len = f
+                .metadata()
+                .map_err(|source| Error::Io {
+                    path: self.path.clone(),
+                    action: "cannot stat package",
+                    source,
+                })?
+                .len();
+            if len != self.header.file_len {
+                return Err(Error::Changed {
+                    path: self.path.clone(),
+                    reason: format!("length {} is now {len}", self.header.file_len),
+                });
+            }
+        }
+        Ok(())
+    }
+}
