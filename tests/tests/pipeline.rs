@@ -58,10 +58,30 @@ fn steady_sample_bakes_inspects_verifies_and_streams_forever() {
         "extinction",
         "interval",
         "sources",
+        "index_to_world",
+        "background",
+        "bake_options",
     ] {
         assert!(inspect.get(key).is_some(), "inspect --json lacks {key}");
     }
+    assert_eq!(inspect["format_version"], "1.1");
     assert_eq!(inspect["axis_order"], "zyx");
+    // index -> world: voxel size on the diagonal, voxel size x index origin + the VDB translation
+    // (0 in these samples) in the last column.
+    let t = &inspect["index_to_world"];
+    for a in 0..3 {
+        let vs = inspect["voxel_size"][a].as_f64().unwrap();
+        let o = inspect["index_origin"][a].as_f64().unwrap();
+        assert_eq!(t[a][a].as_f64().unwrap(), vs);
+        assert!((t[a][3].as_f64().unwrap() - vs * o).abs() < 1e-12, "{t}");
+    }
+    let options = inspect["bake_options"].as_array().unwrap();
+    assert!(
+        options
+            .iter()
+            .any(|o| o["key"] == "interval" && o["value"] == "5"),
+        "{options:?}"
+    );
     assert_eq!(inspect["sources"].as_array().unwrap().len(), 60);
     assert_eq!(inspect["sources"][0]["name"], "fluid_data_0060.vdb");
     assert_eq!(inspect["interval"], 5);

@@ -132,6 +132,7 @@ pub enum TransitionError {
         expected: &'static str,
     },
 }
+
 /// Builds the transition table (Schödl §3.1–3.4 adapted to eq. 2) from the distance matrix `d`
 /// (eq. 1: `n*n` row-major, non-negative; symmetric with a zero diagonal in practice).
 ///

@@ -340,7 +340,8 @@ impl Parser<'_> {
         self.decode_limit(&ts)?;
         let t: TransitionTable = postcard::from_bytes(self.slice(&ts))
             .map_err(|e| self.bad("TRAN", ts.offset, format!("cannot decode transitions: {e}")))?;
-        validate::transitions(self.path, &t, meta.frames as usize, meta.interval as usize)?;
+        crate::playback::check_table(&t, meta.frames as usize, meta.interval as usize)
+            .map_err(|e| self.bad("TRAN", ts.offset, e.to_string()))?;
         Ok(t)
     }
 
