@@ -800,6 +800,7 @@ fn vdb_transforms_must_agree() {
     let mut c = Grid::float("density");
     c.voxels = vec![([0, 0, 0], 1.0)];
     c.translation = Some([1.0, 0.0, 0.0]);
+    c.background = 0.25;
     let pa = write_vdb(dir.path(), "a.vdb", &[a]);
     let pb = write_vdb(dir.path(), "b.vdb", &[b]);
     let pc = write_vdb(dir.path(), "c.vdb", &[c]);
@@ -815,9 +816,11 @@ fn vdb_transforms_must_agree() {
             r => panic!("{r:?}"),
         }
     }
-    // A translated transform on its own is fine.
+    // A translated transform on its own is fine; the translation and background are kept.
     let seq = one(&pc, "density").unwrap();
     assert_eq!(seq.voxel_size, [0.5; 3]);
+    assert_eq!(seq.translation, [1.0, 0.0, 0.0]);
+    assert_eq!(seq.background, 0.25);
 }
 
 #[test]
