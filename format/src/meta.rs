@@ -167,7 +167,8 @@ pub struct Metadata {
     /// Leap interval m.
     pub interval: u32,
     pub transition: TransitionParams,
-    /// Channel 0 is density, channel 1 attenuation.
+    /// Channel 0 is density, channel 1 attenuation; further channels follow the channel rule of
+    /// [`ChannelKind`].
     pub channels: Vec<ChannelInfo>,
     /// z-slices per chunk (the last chunk of a plane may hold fewer).
     pub chunk_slices: u32,

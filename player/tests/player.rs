@@ -434,3 +434,33 @@ fn start_is_honoured_and_snapped() {
     .unwrap_err();
     assert!(e.to_string().contains("start frame 30"), "{e}");
 }
+
+/// The channel rule: a package with an appended channel of a kind the player does not know
+/// (ancillary) plays exactly like the same package without it.
+#[test]
+fn an_unknown_ancillary_channel_is_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = Opts::default();
+    let table = || common::table(o.frames, o.interval, o.lo, o.hi, o.seed);
+    let plain = dir.path().join("plain.cloudloop");
+    let extra = dir.path().join("extra.cloudloop");
+    common::write_with(&plain, &o, table());
+    let info = cloudloop_format::ChannelInfo {
+        kind: cloudloop_format::ChannelKind::Unknown(130),
+        bits: 8,
+        scale: 1.0,
+    };
+    common::write_channels(&extra, &o, table(), Some(info));
+    assert_eq!(Package::open(&extra).unwrap().meta().channels.len(), 3);
+    let mut a = Player::open(&plain).unwrap();
+    let mut b = Player::open(&extra).unwrap();
+    for _ in 0..300 {
+        let fa = a.next_frame().unwrap();
+        let (spec, dens, att) = (fa.spec, fa.density.to_vec(), fa.attenuation.to_vec());
+        let fb = b.next_frame().unwrap();
+        assert_eq!(
+            (spec, &dens[..], &att[..]),
+            (fb.spec, fb.density, fb.attenuation)
+        );
+    }
+}

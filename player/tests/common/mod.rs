@@ -5,7 +5,8 @@ use std::path::Path;
 
 use cloudloop_format::testing::{test_metadata, xorshift, TestSpec};
 use cloudloop_format::{
-    encode_chunk, Codec, FrameSummary, Metadata, PackageWriter, TransitionRow, TransitionTable,
+    encode_chunk, ChannelInfo, Codec, FrameSummary, Metadata, PackageWriter, TransitionRow,
+    TransitionTable,
 };
 
 /// A table for n frames, interval m whose component is the decision nodes `lo..=hi`
@@ -126,6 +127,17 @@ pub fn write(path: &Path, o: &Opts) -> Built {
 
 /// Write a package with [`planes`] and the given table.
 pub fn write_with(path: &Path, o: &Opts, table: TransitionTable) -> Built {
+    write_channels(path, o, table, None)
+}
+
+/// [`write_with`], with an `extra` channel appended after density and attenuation (its planes
+/// hold the frame number in every voxel).
+pub fn write_channels(
+    path: &Path,
+    o: &Opts,
+    table: TransitionTable,
+    extra: Option<ChannelInfo>,
+) -> Built {
     let spec = TestSpec {
         dims: o.dims,
         frames: o.frames,
@@ -137,20 +149,28 @@ pub fn write_with(path: &Path, o: &Opts, table: TransitionTable) -> Built {
     let mut meta = test_metadata(&spec);
     meta.interval = o.interval;
     meta.transition.window_weights = vec![1.0 / o.interval as f64; o.interval as usize];
+    meta.channels.extend(extra);
     let slice = (o.dims[0] * o.dims[1]) as usize * o.chunk_slices as usize;
     let mut w = PackageWriter::create(path, &meta).expect("create package");
     let mut all = Vec::new();
     for f in 0..o.frames {
         let p = planes(o.dims, f, o.bits, o.seed);
-        let enc: Vec<Vec<_>> = (0..2)
+        let voxels = p[0].len() / meta.channels[0].bytes_per_voxel();
+        let extra: Vec<u8> = extra
+            .map(|c| vec![f as u8; voxels * c.bytes_per_voxel()])
+            .unwrap_or_default();
+        let enc: Vec<Vec<_>> = (0..meta.channels.len())
             .map(|c| {
                 let bpv = meta.channels[c].bytes_per_voxel();
-                p[c].chunks(slice * bpv)
+                p.get(c)
+                    .unwrap_or(&extra)
+                    .chunks(slice * bpv)
                     .map(|raw| encode_chunk(raw, o.codec, 3).expect("encode"))
                     .collect()
             })
             .collect();
-        w.append_frame(&[&enc[0], &enc[1]]).expect("append");
+        let refs: Vec<&[_]> = enc.iter().map(|e| e.as_slice()).collect();
+        w.append_frame(&refs).expect("append");
         all.push(p);
     }
     let n = o.frames as usize;
