@@ -13,8 +13,8 @@
 //! * `j == i`, **no leap**: output continues `V_i, V_{i+1}, ...`; legal only while `i + m <= n-1`.
 //! * `j != i`, **leap**: legal iff `i >= m` and `m <= j <= n-1-m` ([`is_legal_choice`],
 //!   [`legal_choices`]). Output frames `l-k`, `k = 1..m-1`, crossfade
-//!   `w·V_{i-k} + (1-w)·V_{j-k}` with `w = k/m` (eq. 2); frame `l-m` shows `V_{i-m}` alone;
-//!   frame `l` shows `V_j`, then `V_{j+1}`, ...
+//!   `w·V_{i-k} + (1-w)·V_{j-k}` with `w = k/m` (eq. 2, [`leap_weight`]); frame `l-m` shows
+//!   `V_{i-m}` alone; frame `l` shows `V_j`, then `V_{j+1}`, ...
 //!
 //! Either way the next decision node is `j + m` ([`next_node`]), reached at output frame `l + m`:
 //! between two decisions exactly `m` frames are output, and the crossfade of the next leap
@@ -116,6 +116,13 @@ pub fn legal_choices(i: usize, n: usize, m: usize) -> Range<usize> {
         return if i + m < n { i..i + 1 } else { 0..0 };
     }
     m..n.saturating_sub(m).max(m)
+}
+
+/// The weight `w = k/m` of the natural continuation `V_{i-k}` in output frame `l - k`,
+/// `k = 1..m-1`, of the crossfade before a leap (eq. 2: `w·V_{i-k} + (1-w)·V_{j-k}`).
+#[inline]
+pub fn leap_weight(k: u32, m: u32) -> f32 {
+    k as f32 / m as f32
 }
 
 /// The decision node that follows choice `j`: `j + m`.

@@ -1,16 +1,14 @@
-//! Playback semantics: the endless, seeded walk over the transition table and the crossfades
-//! around every leap (eq. 2). Pure: no I/O, no frame data, no allocation after construction.
+//! The endless, seeded walk over the transition table, as a stream of [`FrameSpec`]s (which
+//! sources each output frame blends, and with which weight). Pure: no I/O, no frame data, no
+//! allocation after construction.
 //!
 //! # The walk
 //!
-//! The semantics of a transition table (legal choices, the frames a choice shows, the crossfade
-//! of eq. 2 around a leap, the next decision node `j + m`) are the playback contract,
-//! [`cloudloop_format::playback`]. Choosing `j` at node `i` for output frame `l`: a leap shows
-//! `w·V_{i-k} + (1-w)·V_{j-k}`, `w = k/m`, at frames `l - k`, `k = 1..m-1` (see
-//! [`crate::blend::crossfade`]), then `V_j` at frame `l`; the next decision is node `j + m` at
-//! frame `l + m`. The choice for output frame `l` is drawn when output frame `l - m` is produced
-//! (the frame that shows the previous landing), so the blends before `l` already know their
-//! second source.
+//! What a choice means (legal choices, the frames it shows, the crossfade of eq. 2 before a
+//! leap, the next decision node) is the playback contract, [`cloudloop_format::playback`]; this
+//! module follows it, blending with [`crate::blend::crossfade`]. The choice for output frame `l`
+//! is drawn when output frame `l - m` is produced (the frame that shows the previous landing), so
+//! the blends before `l` already know their second source.
 //!
 //! # Start
 //!
@@ -249,7 +247,7 @@ impl Schedule {
                 frame: f,
                 a: d.node - k,
                 b: Some(d.choice - k),
-                w: k as f32 / self.m as f32,
+                w: playback::leap_weight(k, self.m),
             }
         } else {
             FrameSpec {

@@ -15,9 +15,10 @@
 //!    are local maxima of `P` along `j` (= local minima of `F`, Schödl §3.4), renormalise; drop
 //!    options below `prune_threshold` (always keeping the best), renormalise (`prune.rs`).
 //! 5. No dead ends: keep the largest strongly connected component of the decision graph
-//!    ([`playback::strongly_connected_components`]), drop targets leaving it (`component.rs`). Rows outside it are rewritten
-//!    so that every choice gets strictly closer to the component: from *any* start frame the
-//!    player enters the component after a bounded number of decisions and stays there forever.
+//!    ([`playback::strongly_connected_components`]), drop targets leaving it (`component.rs`).
+//!    Rows outside it are rewritten so that every choice gets strictly closer to the component:
+//!    a walk from *any* decision node enters it after a bounded number of decisions and stays
+//!    there forever (the player itself starts inside it).
 //!
 //! Everything is deterministic (no random numbers); ties break toward the lower frame index.
 
