@@ -8,8 +8,9 @@
 //!    length recomputed by [`fix_checksums`], so mutations of the metadata, the transition table,
 //!    the chunk index and the chunk bytes reach the decoders and validators behind the checksums.
 //!
-//! A package that opens is then read completely: every distance, the transition table, the
-//! summaries, every chunk of every frame and channel, and [`Package::verify`]. Besides "no panic",
+//! A package that opens is then read completely: every distance, the transition table (which must
+//! satisfy the playback contract), the summaries, the inspect report, every chunk of every frame
+//! and channel, and [`Package::verify`]. Besides "no panic",
 //! the harness checks that error messages name the input, that the accessors agree with each
 //! other, and that `verify` reports exactly the chunks that fail to decode.
 
@@ -96,6 +97,17 @@ pub fn exercise_one(bytes: Vec<u8>) -> Outcome {
     if let Some(s) = pkg.summaries() {
         assert_eq!(s.len(), n);
     }
+    // An opened package is playable: the playback contract holds, and inspect (which computes the
+    // stationary distribution of the decision chain) works on it.
+    let m = meta.interval as usize;
+    assert_eq!(cloudloop_format::playback::check_table(t, n, m), Ok(()));
+    let seg = cloudloop_format::Inspection::of(&pkg)
+        .transitions
+        .expected_segment_length;
+    assert!(
+        seg >= m as f64 * (1.0 - 1e-6),
+        "expected segment length {seg} for interval {m}"
+    );
 
     let total = (0..channels).map(|c| pkg.plane_len(c) as u64).sum::<u64>() * n as u64;
     if total > MAX_DECODE_BYTES {
