@@ -5,7 +5,8 @@
 //! (window cost, exp(-D'/σ), pruning, future cost, strongly connected component),
 //! [`attenuation`] (eq. 3), [`quantize`], and [`pipeline`] which runs them and writes the package.
 //! Simulated test sequences are the `cloudloop-synth` crate's; command-line support is
-//! `cloudloop-cli`'s.
+//! `cloudloop-cli`'s; [`record`] is the canonical record of the options a package was baked
+//! with.
 #![forbid(unsafe_code)]
 
 pub mod attenuation;
@@ -13,6 +14,7 @@ pub mod distance;
 pub mod ingest;
 pub mod pipeline;
 pub mod quantize;
+pub mod record;
 pub mod transition;
 
 /// The examples of `bake/README.md`, compiled by `cargo test --doc` so that they stay true.

@@ -839,6 +839,7 @@ fn vdb_transforms_must_agree() {
     let mut c = Grid::float("density");
     c.voxels = vec![([0, 0, 0], 1.0)];
     c.translation = Some([1.0, 0.0, 0.0]);
+    c.background = 0.25;
     let pa = write_vdb(dir.path(), "a.vdb", &[a]);
     let pb = write_vdb(dir.path(), "b.vdb", &[b]);
     let pc = write_vdb(dir.path(), "c.vdb", &[c]);
@@ -859,6 +860,7 @@ fn vdb_transforms_must_agree() {
     assert_eq!(seq.voxel_size, [0.5; 3]);
     assert_eq!(seq.translation, [1.0, 0.0, 0.0]);
     assert_eq!(one(&pa, "density").unwrap().translation, [0.0; 3]);
+    assert_eq!(seq.background, 0.25);
 }
 
 #[test]

@@ -2,7 +2,8 @@
 
 use serde::Serialize;
 
-use crate::meta::{ChannelKind, SourceInfo};
+use crate::meta::{BakeOption, SourceInfo};
+use crate::playback;
 use crate::reader::Package;
 
 /// One section as listed by inspect.
@@ -37,8 +38,9 @@ pub struct TransitionStats {
     pub component_nodes: usize,
     /// Distinct frames shown by endless playback.
     pub reachable_frames: u32,
-    /// Expected output frames between two real leaps, for a walk in the component weighted
-    /// uniformly over its nodes: interval / mean leap probability per decision.
+    /// Expected output frames between two real leaps during endless playback:
+    /// [`playback::mean_frames_between_leaps`] (from the stationary distribution of the decision
+    /// chain); infinite (JSON `null`) when the component never leaps.
     pub expected_segment_length: f64,
 }
 
@@ -52,6 +54,12 @@ pub struct Inspection {
     pub axis_order: String,
     pub index_origin: [i32; 3],
     pub voxel_size: [f64; 3],
+    /// Row-major voxel index → world affine map (format 1.1; derived for 1.0 packages).
+    pub index_to_world: [[f64; 4]; 4],
+    /// The source grid's background value.
+    pub background: f32,
+    /// The canonical record of the bake options (empty for 1.0 packages).
+    pub bake_options: Vec<BakeOption>,
     pub sun_direction: [f32; 3],
     pub extinction: f32,
     pub interval: u32,
@@ -96,10 +104,7 @@ impl Inspection {
                     }
                 }
                 ChannelStats {
-                    name: match info.kind {
-                        ChannelKind::Density => "density".into(),
-                        ChannelKind::Attenuation => "attenuation".into(),
-                    },
+                    name: info.kind.name(),
                     bits: info.bits,
                     scale: info.scale,
                     raw_bytes: raw,
@@ -118,17 +123,7 @@ impl Inspection {
                 .filter(|&&j| j as usize != i)
                 .count()
         };
-        let leap_prob = |i: usize| -> f64 {
-            let r = &t.rows[i];
-            r.targets
-                .iter()
-                .zip(&r.probs)
-                .filter(|(&j, _)| j as usize != i)
-                .map(|(_, &pr)| pr as f64)
-                .sum()
-        };
         let cn = comp.len().max(1) as f64;
-        let mean_leap_p = comp.iter().map(|&i| leap_prob(i)).sum::<f64>() / cn;
         Inspection {
             format_version: format!("{}.{}", p.header().version_major, p.header().version_minor),
             file_bytes: p.file_len(),
@@ -137,6 +132,9 @@ impl Inspection {
             axis_order: m.axis_order.clone(),
             index_origin: m.index_origin,
             voxel_size: m.voxel_size,
+            index_to_world: m.index_to_world,
+            background: m.background,
+            bake_options: m.bake_options.clone(),
             sun_direction: m.sun_direction,
             extinction: m.extinction,
             interval: m.interval,
@@ -166,11 +164,11 @@ impl Inspection {
                 max_leaps_per_row: (0..n).map(leaps).max().unwrap_or(0),
                 component_nodes: comp.len(),
                 reachable_frames: t.reachable_frames,
-                expected_segment_length: if mean_leap_p > 0.0 {
-                    m.interval as f64 / mean_leap_p
-                } else {
-                    f64::INFINITY
-                },
+                expected_segment_length: playback::mean_frames_between_leaps(
+                    t,
+                    m.interval as usize,
+                )
+                .unwrap_or(f64::INFINITY),
             },
         }
     }
@@ -192,6 +190,8 @@ impl Inspection {
         );
         let _ = writeln!(s, "index origin    {:?}", self.index_origin);
         let _ = writeln!(s, "voxel size      {:?}", self.voxel_size);
+        let _ = writeln!(s, "index to world  {:?}", self.index_to_world);
+        let _ = writeln!(s, "background      {}", self.background);
         let _ = writeln!(s, "sun direction   {:?}", self.sun_direction);
         let _ = writeln!(s, "extinction      {}", self.extinction);
         let _ = writeln!(s, "interval m      {}", self.interval);
@@ -207,6 +207,20 @@ impl Inspection {
             self.chunk_slices, self.chunks_per_plane
         );
         let _ = writeln!(s, "tool            {}", self.tool_version);
+        let options: Vec<String> = self
+            .bake_options
+            .iter()
+            .map(|o| format!("{}={}", o.key, o.value))
+            .collect();
+        let _ = writeln!(
+            s,
+            "bake options    {}",
+            if options.is_empty() {
+                "(not recorded)".to_string()
+            } else {
+                options.join(" ")
+            }
+        );
         let _ = writeln!(s, "sections:");
         for sec in &self.sections {
             let _ = writeln!(

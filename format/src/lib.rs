@@ -2,15 +2,19 @@
 //!
 //! One file, little-endian, designed to be memory-mapped: a fixed header, a section table, and
 //! 4 KiB-aligned sections (metadata, distance matrix D, transition table, per-frame summaries,
-//! chunk index, frame data). Each frame has two channels, density and sun attenuation L, quantized
-//! and stored in chunks of z-slices, `raw` (zero-copy from the map) or `zstd`.
-//! FORMAT.md at the repository root is the byte-level specification; [`layout`] is its code.
+//! chunk index, frame data). Each frame has density and sun attenuation L (channels 0 and 1, plus
+//! any channels a newer minor version appends), quantized and stored in chunks of z-slices, `raw`
+//! (zero-copy from the map) or `zstd`. FORMAT.md at the repository root is the byte-level
+//! specification; [`layout`] and [`meta`] are its code.
 //!
 //! * [`PackageWriter`]: streaming, deterministic, atomic (temp file + fsync + rename).
-//! * [`Package`]: validated open, borrowed views, checksummed bounded decode, [`Package::verify`].
+//! * [`Package`]: validated open (an opened package is playable), borrowed views, checksummed
+//!   bounded decode, [`Package::verify`].
+//! * [`playback`]: the playback contract, what a transition table means (the one description of
+//!   the semantics shared by the bake, the player and inspect).
 //!
 //! This crate has no thread pool and no CLI dependency; the only `unsafe` is the documented
-//! memory map in `reader.rs`.
+//! memory map in `reader/mmap.rs`.
 #![deny(unsafe_code)]
 
 pub mod atomic;
@@ -19,7 +23,7 @@ pub mod grid;
 pub mod inspect;
 pub mod layout;
 pub mod meta;
-#[allow(unsafe_code)]
+pub mod playback;
 mod reader;
 #[doc(hidden)]
 pub mod testing;
@@ -30,8 +34,6 @@ pub use error::{Error, Result};
 pub use inspect::Inspection;
 pub use layout::{ChunkRecord, Codec, Header, SectionEntry};
 pub use meta::*;
-pub use reader::{
-    channel_name, Chunk, Damage, Decoder, OpenOptions, Package, ReadMode, VerifyReport,
-};
+pub use reader::{Chunk, Damage, Decoder, OpenOptions, Package, ReadMode, VerifyReport};
 pub use validate::Limits;
 pub use writer::{encode_chunk, EncodedChunk, PackageWriter};

@@ -79,6 +79,19 @@ pub fn test_metadata(spec: &TestSpec) -> Metadata {
             })
             .collect(),
         tool_version: "cloudloop-format tests".into(),
+        index_to_world: index_to_world([-3, 0, 7], [0.125; 3], [1.5, -2.0, 0.25]),
+        background: 0.0,
+        bake_options: [
+            ("bits", "8"),
+            ("codec", "zstd"),
+            ("interval", "1"),
+            ("level", "3"),
+        ]
+        .map(|(key, value)| BakeOption {
+            key: key.into(),
+            value: value.into(),
+        })
+        .to_vec(),
     }
 }
 
@@ -99,7 +112,8 @@ pub fn test_planes(spec: &TestSpec) -> Vec<[Vec<u8>; 2]> {
         .collect()
 }
 
-/// A valid transition table for n frames and interval 1.
+/// A playable transition table for n ≥ 3 frames and interval 1 (fewer frames have no legal
+/// choice that keeps playback going, see [`crate::playback`]).
 pub fn test_transitions(n: u32) -> TransitionTable {
     let rows = (0..n)
         .map(|i| {

@@ -27,7 +27,7 @@ proptest! {
     #[test]
     fn round_trip(
         dims in prop::array::uniform3(1u32..9),
-        frames in 1u32..5,
+        frames in 3u32..6,
         b0 in prop_oneof![Just(8u8), Just(16u8)],
         b1 in prop_oneof![Just(8u8), Just(16u8)],
         cs in 1u32..9,
@@ -178,7 +178,7 @@ fn unknown_major_version_is_refused_newer_minor_is_read() {
         matches!(err, Error::UnsupportedVersion { major: 2, .. }),
         "{err}"
     );
-    assert!(err.to_string().contains("unsupported package version 2.0"));
+    assert!(err.to_string().contains("unsupported package version 2.1"));
     h.version_major = 1;
     h.version_minor = 7;
     let mut bytes = orig;
@@ -196,7 +196,7 @@ fn every_byte_change_and_truncation_is_detected() {
     let path = dir.path().join("small.cloudloop");
     let spec = TestSpec {
         dims: [3, 2, 3],
-        frames: 2,
+        frames: 3,
         ..Default::default()
     };
     write_test_package(&path, &spec).unwrap();
@@ -313,6 +313,8 @@ fn golden_package() {
         codec: Codec::Zstd,
         seed: 42,
     };
+    // Regenerated deliberately for format 1.1 (index_to_world, background, bake options); the
+    // 1.0 file it replaced is kept as tiny-1.0.cloudloop (`format_1_0_package_still_reads`).
     if std::env::var_os("CLOUDLOOP_UPDATE_GOLDEN").is_some() {
         write_test_package(&pkg, &spec).unwrap();
         let p = Package::open(&pkg).unwrap();
@@ -334,4 +336,143 @@ fn golden_package() {
         "format drifted: bump the version or regenerate"
     );
     assert_eq!(read_back(&p), planes);
+}
+
+/// A package whose checksums are intact but whose transition table breaks the playback contract
+/// for its interval is refused at open, naming the file, the section and the row: an opened
+/// package is playable.
+#[test]
+fn open_refuses_an_unplayable_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.cloudloop");
+    let spec = TestSpec {
+        frames: 6,
+        ..Default::default()
+    };
+    write_test_package(&path, &spec).unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let p = Package::from_bytes(bytes.clone(), "ok").unwrap();
+    // Rewrite META with interval 2 (the table is built for interval 1) and fix the checksums
+    // that cover it: the section's, the section table's, the header's.
+    let (k, sec) = p
+        .sections()
+        .iter()
+        .enumerate()
+        .find(|(_, s)| s.kind == *b"META")
+        .map(|(k, s)| (k, *s))
+        .unwrap();
+    let mut meta = p.meta().clone();
+    meta.interval = 2;
+    let enc = postcard::to_stdvec(&meta).unwrap();
+    assert_eq!(enc.len() as u64, sec.length);
+    bytes[sec.offset as usize..][..enc.len()].copy_from_slice(&enc);
+    let mut entry = sec;
+    entry.crc = crc32fast::hash(&enc);
+    let h = *p.header();
+    let at = h.table_offset as usize + k * h.table_entry_len as usize;
+    bytes[at..at + 32].copy_from_slice(&entry.encode());
+    let table_len = (h.table_count * h.table_entry_len) as usize;
+    let mut h2 = h;
+    h2.table_crc = crc32fast::hash(&bytes[h.table_offset as usize..][..table_len]);
+    bytes[..64].copy_from_slice(&h2.encode());
+    std::fs::write(&path, &bytes).unwrap();
+    let e = Package::open(&path).unwrap_err().to_string();
+    assert!(
+        e.starts_with(&*path.to_string_lossy())
+            && e.contains("TRAN")
+            && e.contains("row 4, target 4"),
+        "{e}"
+    );
+}
+
+/// A format 1.0 package (the golden file before the 1.1 step, kept byte for byte) still opens,
+/// verifies and reads back; the 1.1 fields get their documented 1.0 values.
+#[test]
+fn format_1_0_package_still_reads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
+    let pkg = dir.join("tiny-1.0.cloudloop");
+    let dump = dir.join("tiny-1.0.inspect.txt");
+    let p = Package::open(&pkg).expect("1.0 package opens");
+    if std::env::var_os("CLOUDLOOP_UPDATE_GOLDEN").is_some() {
+        std::fs::write(&dump, Inspection::of(&p).to_text()).unwrap();
+    }
+    assert_eq!((p.header().version_major, p.header().version_minor), (1, 0));
+    assert!(p.verify().unwrap().is_intact());
+    let m = p.meta();
+    assert_eq!(
+        m.index_to_world,
+        index_to_world(m.index_origin, m.voxel_size, [0.0; 3])
+    );
+    assert_eq!(m.background, 0.0);
+    assert!(m.bake_options.is_empty());
+    assert_eq!(
+        Inspection::of(&p).to_text(),
+        std::fs::read_to_string(&dump).unwrap()
+    );
+    let spec = TestSpec {
+        dims: [4, 3, 5],
+        frames: 3,
+        bits: [8, 16],
+        chunk_slices: 2,
+        codec: Codec::Zstd,
+        seed: 42,
+    };
+    assert_eq!(read_back(&p), test_planes(&spec));
+}
+
+/// The channel rule: an appended channel of an unknown *ancillary* kind is read, indexed,
+/// verified and listed; one of an unknown *required* kind is refused with a message naming it.
+#[test]
+fn appended_channels_follow_the_channel_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = TestSpec::default();
+    let mut meta = test_metadata(&spec);
+    meta.channels.push(ChannelInfo {
+        kind: ChannelKind::Unknown(200),
+        bits: 8,
+        scale: 0.5,
+    });
+    let path = dir.path().join("skylight.cloudloop");
+    let mut w = PackageWriter::create(&path, &meta).unwrap();
+    let slice = (spec.dims[0] * spec.dims[1]) as usize;
+    for p in test_planes(&spec) {
+        let extra = vec![9u8; p[0].len()];
+        let planes: Vec<Vec<EncodedChunk>> = [&p[0], &p[1], &extra]
+            .iter()
+            .zip(&meta.channels)
+            .map(|(raw, c)| {
+                raw.chunks(slice * c.bytes_per_voxel() * spec.chunk_slices as usize)
+                    .map(|r| encode_chunk(r, Codec::Zstd, 3).unwrap())
+                    .collect()
+            })
+            .collect();
+        w.append_frame(&[&planes[0], &planes[1], &planes[2]])
+            .unwrap();
+    }
+    let n = spec.frames as usize;
+    w.finish(&vec![0.0; n * n], &test_transitions(spec.frames), None)
+        .unwrap();
+    let p = Package::open(&path).unwrap();
+    assert!(p.verify().unwrap().is_intact());
+    assert_eq!(p.meta().channel_index(ChannelKind::Density), Some(0));
+    assert_eq!(p.meta().channel_index(ChannelKind::Unknown(200)), Some(2));
+    assert_eq!(p.chunk(1, 2, 0).describe(), "frame 1 unknown(200) chunk 0");
+    let text = Inspection::of(&p).to_text();
+    assert!(text.contains("unknown(200)"), "{text}");
+    // A required kind this reader does not know: refused, naming the channel and kind.
+    meta.channels[2].kind = ChannelKind::Unknown(5);
+    let e = PackageWriter::create(dir.path().join("new.cloudloop"), &meta)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("channel 2 has kind 5") && e.contains("required"),
+        "{e}"
+    );
+    // Density and attenuation come first.
+    meta.channels.swap(0, 1);
+    meta.channels.truncate(2);
+    let e = PackageWriter::create(dir.path().join("new.cloudloop"), &meta)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("density, attenuation first"), "{e}");
 }

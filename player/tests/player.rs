@@ -291,17 +291,13 @@ fn unplayable_tables_and_bad_buffers_are_errors() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.cloudloop");
     common::write(&path, &Opts::default());
-    // A table valid for m = 1 (component from node 2) in an m = 3 package: row 2 leaps
-    // although a leap needs i >= m.
-    let path3 = dir.path().join("bad3.cloudloop");
+    // A table valid for m = 1 (component from node 2) cannot be written into an m = 3 package:
+    // row 2 leaps although a leap needs i >= m. (Opening such a file fails the same check:
+    // format/tests/package.rs, `open_refuses_an_unplayable_table`.)
     let t = common::table(30, 1, 2, 29, 5);
     assert!(t.rows[2].targets.iter().any(|&j| j != 2));
-    common::write_with(&path3, &Opts::default(), t);
-    let e = Player::open(&path3).unwrap_err().to_string();
-    assert!(
-        e.contains("bad3.cloudloop") && e.contains("cannot play") && e.contains("row"),
-        "{e}"
-    );
+    let e = Schedule::new(&t, 30, 3, 0, 0).unwrap_err().to_string();
+    assert!(e.contains("row 2"), "{e}");
     // A wrong-length output buffer.
     let mut p = Player::open(&path).unwrap();
     let f = p.next_frame().unwrap();
@@ -437,4 +433,34 @@ fn start_is_honoured_and_snapped() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("start frame 30"), "{e}");
+}
+
+/// The channel rule: a package with an appended channel of a kind the player does not know
+/// (ancillary) plays exactly like the same package without it.
+#[test]
+fn an_unknown_ancillary_channel_is_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = Opts::default();
+    let table = || common::table(o.frames, o.interval, o.lo, o.hi, o.seed);
+    let plain = dir.path().join("plain.cloudloop");
+    let extra = dir.path().join("extra.cloudloop");
+    common::write_with(&plain, &o, table());
+    let info = cloudloop_format::ChannelInfo {
+        kind: cloudloop_format::ChannelKind::Unknown(130),
+        bits: 8,
+        scale: 1.0,
+    };
+    common::write_channels(&extra, &o, table(), Some(info));
+    assert_eq!(Package::open(&extra).unwrap().meta().channels.len(), 3);
+    let mut a = Player::open(&plain).unwrap();
+    let mut b = Player::open(&extra).unwrap();
+    for _ in 0..300 {
+        let fa = a.next_frame().unwrap();
+        let (spec, dens, att) = (fa.spec, fa.density.to_vec(), fa.attenuation.to_vec());
+        let fb = b.next_frame().unwrap();
+        assert_eq!(
+            (spec, &dens[..], &att[..]),
+            (fb.spec, fb.density, fb.attenuation)
+        );
+    }
 }

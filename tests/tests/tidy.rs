@@ -71,7 +71,7 @@ const DEPENDENCY_RULES: &[DepRule] = &[
 /// of `unsafe` tokens, why). Anything else with `unsafe` fails, and so does a count that changed.
 const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
     (
-        "format/src/reader.rs",
+        "format/src/reader/mmap.rs",
         1,
         "the memory map of a package file (`map_file`, memmap2::Mmap::map)",
     ),
