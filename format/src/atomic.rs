@@ -20,6 +20,15 @@
 //!   other than a regular file (`/dev/stdout`, a FIFO, a folder) is refused like that thing; a
 //!   dangling link is replaced.
 //!
+//! Temporary names fit the 255-byte file-name limit: a target name too long for
+//! `.<name>.tmp-<pid>` is cut (at a character boundary) and a hash of the whole name added,
+//! `.<start of name>~<16 hex digits>.tmp-<pid>` ([`temp_name`]).
+//!
+//! Signals: every live temporary file is listed in a process-wide registry;
+//! [`remove_live_temps`] removes them all. The binaries call it from their SIGINT/SIGTERM/SIGHUP
+//! handling (`cloudloop-cli`'s `signals` module) before re-raising the signal, so an
+//! interrupted command leaves no temporary file either. This library installs no handler.
+//!
 //! One process writes a given target through one `AtomicFile` at a time (the temporary name is
 //! per target and process). [`same_file`] compares two paths by (device, inode), for callers
 //! that must refuse to overwrite one of their inputs.
@@ -27,12 +36,79 @@
 use std::fs::{File, OpenOptions};
 use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
 
 use crate::error::{Error, Result};
 
-/// The temporary name a writer of process `pid` uses for the target file `name`.
-pub(crate) fn temp_name(name: &str, pid: u32) -> String {
-    format!(".{name}.tmp-{pid}")
+/// The longest file name most file systems accept, in bytes.
+pub const MAX_NAME_BYTES: usize = 255;
+
+/// Bytes a temporary name adds to the target name: `.`, `.tmp-` and a pid of up to 10 digits.
+const TEMP_OVERHEAD: usize = 1 + 5 + 10;
+
+/// The part of a temporary name before the pid: `.<name>.tmp-`, or, when that would not leave
+/// room for a pid within [`MAX_NAME_BYTES`], `.<start of name>~<fnv-1a 64 of name>.tmp-`.
+fn temp_prefix(name: &str) -> String {
+    if name.len() + TEMP_OVERHEAD <= MAX_NAME_BYTES {
+        return format!(".{name}.tmp-");
+    }
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in name.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    // `~` and 16 hex digits replace the cut end.
+    let mut keep = MAX_NAME_BYTES - TEMP_OVERHEAD - 17;
+    while !name.is_char_boundary(keep) {
+        keep -= 1;
+    }
+    format!(".{}~{h:016x}.tmp-", &name[..keep])
+}
+
+/// The temporary name a writer of process `pid` uses for the target file `name` (at most
+/// [`MAX_NAME_BYTES`] bytes; see the module docs).
+pub fn temp_name(name: &str, pid: u32) -> String {
+    format!("{}{pid}", temp_prefix(name))
+}
+
+/// The temporary files of this process's uncommitted [`AtomicFile`]s.
+static LIVE_TEMPS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+fn live_temps() -> MutexGuard<'static, Vec<PathBuf>> {
+    // A panic while the list was held leaves it usable: it is only a list of paths.
+    LIVE_TEMPS.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn forget_temp(path: &Path) {
+    let mut live = live_temps();
+    if let Some(i) = live.iter().position(|p| p == path) {
+        live.swap_remove(i);
+    }
+}
+
+/// Proof that [`remove_live_temps`] ran: while it is alive, no [`AtomicFile`] of this process
+/// can create a temporary file or commit.
+#[derive(Debug)]
+pub struct TempsRemoved {
+    _live: MutexGuard<'static, Vec<PathBuf>>,
+    /// The temporary files removed.
+    pub removed: Vec<PathBuf>,
+}
+
+/// Remove the temporary file of every uncommitted [`AtomicFile`] of this process, for a process
+/// about to die from a signal. The returned guard holds the registry: while the caller keeps
+/// it, no new temporary file can be created (and none committed), so nothing appears between
+/// the cleanup and the caller's exit. Errors are ignored (a temporary file already renamed or
+/// removed is fine).
+pub fn remove_live_temps() -> TempsRemoved {
+    let mut live = live_temps();
+    let removed: Vec<PathBuf> = live
+        .drain(..)
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .collect();
+    TempsRemoved {
+        _live: live,
+        removed,
+    }
 }
 
 /// Whether process `pid` may still be running. `false` only when the system says for sure that
@@ -50,7 +126,7 @@ pub(crate) fn may_be_running(pid: u32) -> bool {
 /// known to be gone, so a writer still running into the same target is never disturbed. Best
 /// effort: failures are ignored (the new write does not depend on them). Returns what it removed.
 pub fn remove_stale_temps(dir: &Path, name: &str) -> Vec<PathBuf> {
-    let prefix = format!(".{name}.tmp-");
+    let prefix = temp_prefix(name);
     let own = std::process::id();
     let mut removed = Vec::new();
     let Ok(entries) = std::fs::read_dir(dir) else {
@@ -177,8 +253,11 @@ impl Target {
         })
     }
 
+    /// Create the temporary file and list it in the registry of live temporary files (under
+    /// the registry's lock, so a signal's cleanup sees every file created before it).
     fn create_temp(&self) -> Result<File> {
-        OpenOptions::new()
+        let mut live = live_temps();
+        let file = OpenOptions::new()
             .write(true)
             .create(true)
             .truncate(true)
@@ -187,7 +266,9 @@ impl Target {
                 path: self.tmp_path.clone(),
                 action: "cannot create temporary output file",
                 source,
-            })
+            })?;
+        live.push(self.tmp_path.clone());
+        Ok(file)
     }
 }
 
@@ -197,7 +278,9 @@ impl Target {
 pub fn check_target(path: impl AsRef<Path>) -> Result<()> {
     let target = Target::resolve(path.as_ref())?;
     drop(target.create_temp()?);
-    std::fs::remove_file(&target.tmp_path).map_err(|source| Error::Io {
+    let removed = std::fs::remove_file(&target.tmp_path);
+    forget_temp(&target.tmp_path);
+    removed.map_err(|source| Error::Io {
         path: target.tmp_path.clone(),
         action: "cannot remove temporary output file",
         source,
@@ -249,14 +332,26 @@ impl AtomicFile {
         drop(file);
         if let Err(source) = synced {
             let _ = std::fs::remove_file(&tmp);
+            forget_temp(&tmp);
             return Err(Error::Io {
                 path: tmp,
                 action: "cannot sync the output file",
                 source,
             });
         }
-        if let Err(source) = std::fs::rename(&tmp, &self.target.final_path) {
-            let _ = std::fs::remove_file(&tmp);
+        let renamed = {
+            // Under the registry's lock: a signal's cleanup runs wholly before or after this.
+            let mut live = live_temps();
+            let r = std::fs::rename(&tmp, &self.target.final_path);
+            if r.is_err() {
+                let _ = std::fs::remove_file(&tmp);
+            }
+            if let Some(i) = live.iter().position(|p| *p == tmp) {
+                live.swap_remove(i);
+            }
+            r
+        };
+        if let Err(source) = renamed {
             return Err(Error::Io {
                 path: self.target.final_path.clone(),
                 action: "cannot move the finished file into place",
@@ -294,6 +389,7 @@ impl Drop for AtomicFile {
         if let Some(f) = self.file.take() {
             drop(f);
             let _ = std::fs::remove_file(&self.target.tmp_path);
+            forget_temp(&self.target.tmp_path);
         }
     }
 }
@@ -481,6 +577,33 @@ mod tests {
         assert!(!stale.exists());
         assert!(live.exists());
         f.commit().unwrap();
+    }
+
+    #[test]
+    fn temp_names_fit_the_name_limit() {
+        let dir = tempfile::tempdir().unwrap();
+        for len in [1usize, 200, 239, 240, 250, 254, 255] {
+            let name = "é".repeat(len / 2) + &"n".repeat(len % 2);
+            assert_eq!(name.len(), len);
+            let t = temp_name(&name, u32::MAX);
+            assert!(t.len() <= MAX_NAME_BYTES, "{len}: {} bytes", t.len());
+            assert!(t.starts_with('.') && t.ends_with(".tmp-4294967295"));
+            let p = dir.path().join(&name);
+            let mut f = AtomicFile::create(&p).unwrap();
+            f.write_all(b"x").unwrap();
+            f.commit().unwrap();
+            assert_eq!(std::fs::read(&p).unwrap(), b"x");
+        }
+        // Two long names differing only at the end get different temporary names.
+        let a = "a".repeat(250) + "1";
+        let b = "a".repeat(250) + "2";
+        assert_ne!(temp_name(&a, 7), temp_name(&b, 7));
+        #[cfg(target_os = "linux")]
+        {
+            let stale = dir.path().join(temp_name(&a, dead_pid()));
+            std::fs::write(&stale, b"old").unwrap();
+            assert_eq!(remove_stale_temps(dir.path(), &a), vec![stale]);
+        }
     }
 
     #[test]
