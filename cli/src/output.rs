@@ -4,6 +4,7 @@
 
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use cloudloop_format::atomic::AtomicFile;
@@ -91,13 +92,36 @@ pub fn create_dir_all(dir: impl AsRef<Path>) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))
 }
 
-/// Writes `text` to stdout and flushes. A closed stdout gives an error whose cause is a broken
-/// pipe, which [`crate::report`] turns into a quiet exit 0.
+static STDOUT_CLOSED: AtomicBool = AtomicBool::new(false);
+
+/// Whether a write to stdout found it closed (its reader went away) earlier in this run.
+pub fn stdout_closed() -> bool {
+    STDOUT_CLOSED.load(Ordering::Relaxed)
+}
+
+/// Writes `text` to stdout and flushes. Closed stdout (a broken pipe: the reader went away,
+/// e.g. `| head`) is not an error: the text is dropped, this and later calls return `Ok` and
+/// the command goes on to finish its work with the exit status it would have had. Any other
+/// failure (a full disk, `> /dev/full`) is an error, exit 1. Never panics (unlike `println!`).
 pub fn print_stdout(text: &str) -> Result<()> {
+    if stdout_closed() {
+        return Ok(());
+    }
     let mut out = io::stdout().lock();
-    out.write_all(text.as_bytes())
-        .and_then(|_| out.flush())
-        .context("cannot write to stdout")
+    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => {
+            STDOUT_CLOSED.store(true, Ordering::Relaxed);
+            Ok(())
+        }
+        r => r.context("cannot write to stdout"),
+    }
+}
+
+/// Writes `text` to stderr, ignoring failure: a closed or full stderr never aborts the work
+/// (there is nowhere left to report it). Never panics (unlike `eprintln!`). See [`crate::note`].
+pub fn print_stderr(text: &str) {
+    let mut err = io::stderr().lock();
+    let _ = err.write_all(text.as_bytes()).and_then(|_| err.flush());
 }
 
 #[cfg(test)]

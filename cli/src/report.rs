@@ -7,7 +7,7 @@
 //! one names the file it is about).
 
 use std::fmt;
-use std::io::{ErrorKind, Write};
+use std::io::ErrorKind;
 use std::process::ExitCode;
 
 /// Exit status of a failed run.
@@ -29,7 +29,11 @@ impl std::error::Error for Usage {}
 
 /// Runs a binary's body and turns its result into the exit status, reporting an error as the
 /// module docs say. `name` is the binary's name, e.g. `cloudloop-bake`.
+///
+/// It first installs the signal handling of [`crate::signals`] (SIGINT/SIGTERM/SIGHUP remove
+/// unfinished outputs' temporary files, then end the process with the signal).
 pub fn main(name: &str, run: impl FnOnce() -> anyhow::Result<ExitCode>) -> ExitCode {
+    crate::signals::install();
     match run() {
         Ok(code) => code,
         Err(e) => report(name, &e),
@@ -41,8 +45,8 @@ pub fn report(name: &str, e: &anyhow::Error) -> ExitCode {
     if is_broken_pipe(e) {
         return ExitCode::SUCCESS;
     }
-    // A closed stderr cannot be reported anywhere: ignore that write error.
-    let _ = writeln!(std::io::stderr(), "{name}: error: {}", message(e));
+    // A closed stderr cannot be reported anywhere: print_stderr ignores that write error.
+    crate::output::print_stderr(&format!("{name}: error: {}\n", message(e)));
     ExitCode::from(exit_status(e))
 }
 
