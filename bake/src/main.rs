@@ -1,7 +1,14 @@
 //! `cloudloop-bake`: frames on disk → a `.cloudloop` package. Thin: parsing, progress, errors.
+//!
+//! Before any work: every explicit input must be a frame file or a folder (a FIFO or a device
+//! is refused, saying what it is), the output must not be one of the input frames (same device
+//! and inode) and the options are range-checked (`--level` in zstd's range, `--interval` at most
+//! [`MAX_INTERVAL`], `--raw-dims` at least 1 each and only with `.raw` inputs). All text goes
+//! through `cloudloop-cli`'s non-panicking writers.
+#![deny(clippy::print_stdout, clippy::print_stderr)]
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
 
@@ -9,7 +16,8 @@ use clap::{Parser, ValueEnum};
 use cloudloop_bake::ingest::{self, RawSpec, RawType};
 use cloudloop_bake::pipeline::{self, BakeOptions, BakeSummary, Observer, Stage};
 use cloudloop_bake::transition::TransitionOptions;
-use cloudloop_cli::parse_vec3;
+use cloudloop_cli::paths::{check_input_file, check_outputs, reject_dash};
+use cloudloop_cli::{note, parse_vec3, Usage};
 use cloudloop_format::Codec;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -54,7 +62,8 @@ struct Args {
     /// Extinction K per unit density per voxel length (eq. 3).
     #[arg(long, default_value_t = pipeline::DEFAULT_EXTINCTION)]
     extinction: f32,
-    /// Leap interval m: a leap may happen every m frames, crossfaded over m frames (eq. 2).
+    /// Leap interval m: a leap may happen every m frames, crossfaded over m frames (eq. 2);
+    /// 1 to 1000000.
     #[arg(long, default_value_t = pipeline::DEFAULT_INTERVAL)]
     interval: usize,
     /// sigma as a multiple of the mean nonzero window cost D' (P ∝ exp(-F/sigma), F = D' plus
@@ -70,7 +79,7 @@ struct Args {
     /// Chunk codec.
     #[arg(long, value_enum, default_value = "zstd")]
     codec: CodecArg,
-    /// zstd level.
+    /// zstd level (zstd's range: negative levels are faster, up to 22).
     #[arg(long, default_value_t = 3, allow_hyphen_values = true)]
     level: i32,
     /// Quantization bits per channel.
@@ -79,7 +88,7 @@ struct Args {
     /// z-slices per chunk (default: about 128 KiB per chunk, at least 8 chunks per frame).
     #[arg(long)]
     chunk_slices: Option<usize>,
-    /// Raw grids: dimensions x,y,z (x fastest).
+    /// Raw grids: dimensions x,y,z (x fastest), each at least 1; only with .raw inputs.
     #[arg(long, value_parser = parse_vec3::<usize>)]
     raw_dims: Option<[usize; 3]>,
     /// Raw grids: voxel type.
@@ -130,7 +139,7 @@ impl Observer for Bars {
         if !self.quiet {
             match &*self.bar.lock().expect("bar") {
                 Some(pb) => pb.println(format!("warning: {msg}")),
-                None => eprintln!("warning: {msg}"),
+                None => note!("warning: {msg}"),
             }
         }
     }
@@ -168,8 +177,95 @@ fn summary_text(s: &BakeSummary) -> String {
     t
 }
 
+/// The largest `--interval`: far beyond any useful value (it needs 2m + 2 frames), small enough
+/// that the frame counts derived from it cannot overflow.
+const MAX_INTERVAL: usize = 1_000_000;
+
+/// Normalise the sun direction in f64, so any finite nonzero length works (an f32 square of
+/// 1e30 overflows, one of 1e-30 underflows). The bake normalises again (a no-op then).
+fn unit_sun(s: [f32; 3]) -> anyhow::Result<[f32; 3]> {
+    let v = s.map(f64::from);
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if !(n.is_finite() && n > 0.0) {
+        return Err(Usage(format!(
+            "--sun {},{},{}: the direction must be finite and nonzero",
+            s[0], s[1], s[2]
+        ))
+        .into());
+    }
+    Ok(v.map(|c| (c / n) as f32))
+}
+
+/// The option checks of the module docs that need no file.
+fn check_options(args: &Args) -> anyhow::Result<()> {
+    let levels = zstd::compression_level_range();
+    if !levels.contains(&args.level) {
+        return Err(Usage(format!(
+            "--level {}: zstd levels are {} to {}",
+            args.level,
+            levels.start(),
+            levels.end()
+        ))
+        .into());
+    }
+    if !(1..=MAX_INTERVAL).contains(&args.interval) {
+        return Err(Usage(format!(
+            "--interval {}: must be between 1 and {MAX_INTERVAL}",
+            args.interval
+        ))
+        .into());
+    }
+    if let Some(d) = args.raw_dims {
+        if d.contains(&0) {
+            return Err(Usage(format!(
+                "--raw-dims {},{},{}: every dimension must be at least 1",
+                d[0], d[1], d[2]
+            ))
+            .into());
+        }
+    }
+    reject_dash("-o", &args.output)
+}
+
+/// Inputs named directly (not folders, not glob patterns) that exist must be regular files
+/// (before the expansion, which would call a FIFO or a device "no such file").
+fn check_named_inputs(args: &Args) -> anyhow::Result<()> {
+    for input in &args.inputs {
+        let p = Path::new(input);
+        if !p.is_dir() && std::fs::symlink_metadata(p).is_ok() {
+            check_input_file(p)?;
+        }
+    }
+    Ok(())
+}
+
+/// The output must not be one of the expanded input frames; `--raw-dims` needs a .raw input.
+fn check_paths(args: &Args, inputs: &[PathBuf]) -> anyhow::Result<()> {
+    let named: Vec<(&str, &Path)> = inputs
+        .iter()
+        .map(|p| ("input frame", p.as_path()))
+        .collect();
+    check_outputs(&named, &[("-o", &args.output)])?;
+    if args.raw_dims.is_some()
+        && !inputs
+            .iter()
+            .any(|p| ingest::InputKind::from_path(p) == Some(ingest::InputKind::Raw))
+    {
+        return Err(Usage(
+            "--raw-dims is for .raw inputs only (.npy and .vdb files carry their own \
+             dimensions), and no input is a .raw file"
+                .into(),
+        )
+        .into());
+    }
+    Ok(())
+}
+
 fn run(args: Args) -> anyhow::Result<()> {
+    check_options(&args)?;
+    check_named_inputs(&args)?;
     let inputs = ingest::expand_inputs(&args.inputs)?;
+    check_paths(&args, &inputs)?;
     let mut t = TransitionOptions {
         interval: args.interval,
         ..TransitionOptions::default()
@@ -194,7 +290,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             },
         }),
         clamp: args.clamp,
-        sun: args.sun,
+        sun: unit_sun(args.sun)?,
         extinction: args.extinction,
         transition: t,
         codec: match args.codec {

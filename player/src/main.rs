@@ -2,7 +2,11 @@
 //!
 //! Thin: argument parsing and file output live in `cli/`, the work in the library.
 //! Errors print `cloudloop-play: error: <message>` and exit 1; usage errors exit 2 (clap); a
-//! closed stdout exits 0 (the reporter of `cloudloop-cli`).
+//! closed stdout is not an error (the command finishes with the status it would have had), a
+//! full one is (exit 1), and a failing stderr never stops the work: all text goes through
+//! `cloudloop-cli`'s non-panicking writers. The package must be a regular file (checked before
+//! it is opened: a FIFO would block), and no output may be the package (or another output).
+#![deny(clippy::print_stdout, clippy::print_stderr)]
 
 mod cli;
 
@@ -79,19 +83,23 @@ mod sigbus {
 
 fn main() -> ExitCode {
     let args = Cli::parse();
+    let package = match &args.command {
+        Command::Stream(a) => a.package.clone(),
+        Command::Inspect(a) => a.package.clone(),
+        Command::Verify(a) => a.package.clone(),
+        Command::Export(a) => a.package.clone(),
+        Command::Render(a) => a.package.clone(),
+    };
     #[cfg(unix)]
-    sigbus::install(match &args.command {
-        Command::Stream(a) => &a.package,
-        Command::Inspect(a) => &a.package,
-        Command::Verify(a) => &a.package,
-        Command::Export(a) => &a.package,
-        Command::Render(a) => &a.package,
-    });
-    cloudloop_cli::main("cloudloop-play", || match args.command {
-        Command::Stream(a) => cli::stream::run(&a),
-        Command::Inspect(a) => cli::inspect::inspect(&a),
-        Command::Verify(a) => cli::inspect::verify(&a),
-        Command::Export(a) => cli::export::run(&a),
-        Command::Render(a) => cli::render::run(&a),
+    sigbus::install(&package);
+    cloudloop_cli::main("cloudloop-play", || {
+        cloudloop_cli::paths::check_input_file(&package)?;
+        match args.command {
+            Command::Stream(a) => cli::stream::run(&a),
+            Command::Inspect(a) => cli::inspect::inspect(&a),
+            Command::Verify(a) => cli::inspect::verify(&a),
+            Command::Export(a) => cli::export::run(&a),
+            Command::Render(a) => cli::render::run(&a),
+        }
     })
 }

@@ -48,7 +48,7 @@ pub use bricks::{BrickMap, BRICK};
 pub use camera::Camera;
 pub use image::{linear_to_srgb8, psnr, PsnrSample};
 pub use march::{phase_hg, render, render_linear, RenderScratch, MIN_TRANSMITTANCE};
-pub use settings::{Lighting, RenderSettings, Volume};
+pub use settings::{check_image_size, Lighting, RenderSettings, Volume, MAX_IMAGE_SIDE};
 
 /// Errors of the renderer and of [`psnr`].
 #[derive(Debug, thiserror::Error)]

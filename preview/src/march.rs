@@ -12,6 +12,10 @@ use crate::image::linear_to_srgb8;
 use crate::settings::{Lighting, RenderSettings, Volume};
 use crate::RenderError;
 
+/// How far the camera may be from the volume's centre, in volume diagonals: beyond that an f32
+/// ray position cannot resolve a voxel.
+pub const MAX_EYE_DISTANCE_DIAGONALS: f64 = 1e4;
+
 /// Camera rays stop once the transmittance falls below this.
 pub const MIN_TRANSMITTANCE: f32 = 1e-3;
 
@@ -123,11 +127,32 @@ impl RenderScratch {
                 "{camera:?} is not finite"
             )));
         }
-        let forward = (target - eye).normalize_or_zero();
-        let right = forward.cross(up).normalize_or_zero();
-        if forward == Vec3::ZERO || right == Vec3::ZERO {
+        if eye == target {
             return Err(RenderError::InvalidCamera(format!(
-                "{camera:?}: eye equals target or up is parallel to the view direction"
+                "{camera:?}: eye equals target"
+            )));
+        }
+        // In f64: a long or tiny eye-to-target vector overflows or underflows in f32.
+        let forward = (target.as_dvec3() - eye.as_dvec3())
+            .normalize_or_zero()
+            .as_vec3();
+        // Far away, f32 ray positions lose all precision (and marches stop advancing).
+        let world_size = volume.dims.map(|n| n.max(1) as f64);
+        let diag = glam::DVec3::from_array(world_size) * glam::DVec3::from_array(volume.voxel_size);
+        let limit = MAX_EYE_DISTANCE_DIAGONALS * diag.length();
+        let centre = 0.5 * diag;
+        let dist = eye.as_dvec3().distance(centre);
+        if dist > limit || forward == Vec3::ZERO {
+            return Err(RenderError::InvalidCamera(format!(
+                "{camera:?}: the eye is {dist:.3e} world units from the volume, more than \
+                 {MAX_EYE_DISTANCE_DIAGONALS:e} volume diagonals ({limit:.3e}): too far for \
+                 f32 rays"
+            )));
+        }
+        let right = forward.cross(up).normalize_or_zero();
+        if right == Vec3::ZERO {
+            return Err(RenderError::InvalidCamera(format!(
+                "{camera:?}: up is parallel to the view direction (or zero)"
             )));
         }
         if !(camera.fov_y_deg > 0.1 && camera.fov_y_deg < 179.0) {

@@ -53,6 +53,21 @@ impl Default for RenderSettings {
     }
 }
 
+/// The largest image side [`RenderSettings`] accepts, in pixels (a 16384 × 16384 RGB8 image is
+/// 805 MB).
+pub const MAX_IMAGE_SIDE: usize = 16384;
+
+/// Check an image size against `1..=`[`MAX_IMAGE_SIDE`] per side, before anything is
+/// allocated for it.
+pub fn check_image_size(width: usize, height: usize) -> Result<(), RenderError> {
+    if width == 0 || height == 0 || width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(RenderError::InvalidSettings(format!(
+            "image size {width}x{height} must be between 1 and {MAX_IMAGE_SIDE} per side"
+        )));
+    }
+    Ok(())
+}
+
 pub(crate) fn normalize3(v: [f32; 3]) -> [f32; 3] {
     Vec3::from_array(v).normalize_or_zero().to_array()
 }
@@ -72,12 +87,7 @@ impl RenderSettings {
 
     pub(crate) fn validate(&self) -> Result<(), RenderError> {
         let bad = |m: String| Err(RenderError::InvalidSettings(m));
-        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
-            return bad(format!(
-                "image size {}x{} must be between 1 and 16384 per side",
-                self.width, self.height
-            ));
-        }
+        check_image_size(self.width, self.height)?;
         if !(self.step.is_finite() && self.step >= 0.01) {
             return bad(format!("step {} must be a number >= 0.01", self.step));
         }

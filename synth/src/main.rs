@@ -1,11 +1,16 @@
 //! `cloudloop-synth`: writes a deterministic simulated cloud sequence as `.npy` frames
 //! (float32, C order, shape `(nz, ny, nx)`, x fastest) named `frame_0000.npy`, ..., each written
-//! atomically. Errors: `cloudloop-synth: error: ...`, exit 1 (usage errors 2).
+//! atomically. Errors: `cloudloop-synth: error: ...`, exit 1; bad options (including values
+//! that `SynthOptions::validate` refuses) exit 2. `--warmup` is at most [`MAX_WARMUP`]; an
+//! output folder that already holds `frame_N.npy` files is refused unless `--force`.
 #![forbid(unsafe_code)]
+#![deny(clippy::print_stdout, clippy::print_stderr)]
 
 use anyhow::Result;
 use clap::Parser;
 use cloudloop_cli::npy::{write_npy, zyx};
+use cloudloop_cli::paths::{is_numbered, prepare_frame_dir};
+use cloudloop_cli::{note, Usage};
 use cloudloop_synth::{generate, SynthOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -21,9 +26,13 @@ struct Args {
     /// Number of frames to write (after the warm-up).
     #[arg(long, default_value_t = 64)]
     frames: usize,
-    /// Output folder (created if missing).
+    /// Output folder (created if missing). One that already holds frame_N.npy files is
+    /// refused unless --force.
     #[arg(long)]
     out: PathBuf,
+    /// Delete the frame_N.npy files of an earlier run in --out first (other files are kept).
+    #[arg(long)]
+    force: bool,
     /// Orbit period of the emitter, in frames.
     #[arg(long, default_value_t = 20)]
     period: usize,
@@ -33,7 +42,7 @@ struct Args {
     /// Solver steps per frame.
     #[arg(long)]
     steps_per_frame: Option<usize>,
-    /// Warm-up frames simulated and discarded (default: max(3 * period, 80)).
+    /// Warm-up frames simulated and discarded (default: max(3 * period, 80); at most 100000).
     #[arg(long)]
     warmup: Option<usize>,
     /// Jacobi iterations of the pressure projection per step.
@@ -53,7 +62,13 @@ fn main() -> ExitCode {
     })
 }
 
+/// The most warm-up frames `--warmup` may ask for (each costs as much as an output frame).
+const MAX_WARMUP: usize = 100_000;
+
 fn run(args: Args) -> Result<()> {
+    if let Some(w) = args.warmup.filter(|&w| w > MAX_WARMUP) {
+        return Err(Usage(format!("--warmup {w}: at most {MAX_WARMUP} frames")).into());
+    }
     let defaults = SynthOptions::default();
     let opts = SynthOptions {
         size: args.size,
@@ -68,12 +83,19 @@ fn run(args: Args) -> Result<()> {
         noise: args.noise.unwrap_or(defaults.noise),
         ..defaults
     };
-    opts.validate()?;
-    cloudloop_cli::create_dir_all(&args.out)?;
+    opts.validate()
+        .map_err(|e| Usage(cloudloop_cli::message(&e.into())))?;
+    prepare_frame_dir(
+        "--out",
+        &args.out,
+        |n| is_numbered(n, "frame_", &["npy"]),
+        args.force,
+        &[],
+    )?;
     let dims = opts.dims();
     let start = Instant::now();
     if !args.quiet {
-        eprintln!(
+        note!(
             "cloudloop-synth: {}^3, {} frames after {} warm-up frames, period {}, {} steps/frame",
             opts.size,
             opts.frames,
@@ -86,7 +108,7 @@ fn run(args: Args) -> Result<()> {
         let path = args.out.join(format!("frame_{i:04}.npy"));
         write_npy(&path, &zyx(dims), frame)?;
         if !args.quiet {
-            eprintln!(
+            note!(
                 "  {} ({:.1} s)",
                 path.display(),
                 start.elapsed().as_secs_f64()
@@ -95,7 +117,7 @@ fn run(args: Args) -> Result<()> {
         Ok(())
     })?;
     if !args.quiet {
-        eprintln!(
+        note!(
             "cloudloop-synth: {} frames in {:.1} s",
             opts.frames,
             start.elapsed().as_secs_f64()

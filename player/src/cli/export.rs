@@ -6,6 +6,8 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use cloudloop_cli::image::write_png;
 use cloudloop_cli::npy::{write_npy, zyx};
+use cloudloop_cli::output::print_stdout;
+use cloudloop_cli::paths::{check_outputs, reject_dash, require_extension};
 use cloudloop_format::{Decoder, Package, TransitionRow, TransitionTable};
 use serde::Serialize;
 
@@ -28,7 +30,7 @@ pub struct ExportArgs {
     /// The distance matrix D (eq. 1) as an n×n float64 .npy.
     #[arg(long, value_name = "OUT.npy")]
     pub distances: Option<PathBuf>,
-    /// The transition table as JSON.
+    /// The transition table as JSON (`-`: stdout).
     #[arg(long, value_name = "OUT.json")]
     pub transitions: Option<PathBuf>,
     /// Source frame to export (with --channel and --out).
@@ -40,7 +42,7 @@ pub struct ExportArgs {
     /// Output of --frame: float32 .npy, dequantized, shape (nz, ny, nx).
     #[arg(long, value_name = "OUT.npy", requires = "frame")]
     pub out: Option<PathBuf>,
-    /// The distance matrix as an image, kept transitions marked.
+    /// The distance matrix as a PNG image (name ending in .png), kept transitions marked.
     #[arg(long, value_name = "OUT.png")]
     pub heatmap: Option<PathBuf>,
 }
@@ -54,7 +56,37 @@ struct TransitionsJson<'a> {
     rows: &'a [TransitionRow],
 }
 
+/// Whether `--transitions` names stdout.
+fn is_stdout(p: &Path) -> bool {
+    p.as_os_str() == "-"
+}
+
+/// Refuse outputs that cannot be written as asked, before the package is even opened: `-` for
+/// anything but `--transitions`, a heatmap not named .png, an output that is the package, two
+/// outputs naming one file.
+fn check_paths(a: &ExportArgs) -> Result<()> {
+    let mut outputs: Vec<(&str, &Path)> = Vec::new();
+    if let Some(p) = &a.distances {
+        reject_dash("--distances", p)?;
+        outputs.push(("--distances", p));
+    }
+    if let Some(p) = a.transitions.as_deref().filter(|p| !is_stdout(p)) {
+        outputs.push(("--transitions", p));
+    }
+    if let Some(p) = &a.out {
+        reject_dash("--out", p)?;
+        outputs.push(("--out", p));
+    }
+    if let Some(p) = &a.heatmap {
+        reject_dash("--heatmap", p)?;
+        require_extension("--heatmap", p, "png")?;
+        outputs.push(("--heatmap", p));
+    }
+    check_outputs(&[("the package", &a.package)], &outputs)
+}
+
 pub fn run(a: &ExportArgs) -> Result<ExitCode> {
+    check_paths(a)?;
     let pkg = Package::open(&a.package)?;
     let n = pkg.frames();
     if let Some(out) = &a.distances {
@@ -69,7 +101,12 @@ pub fn run(a: &ExportArgs) -> Result<ExitCode> {
             in_component: &t.in_component,
             rows: &t.rows,
         };
-        cloudloop_cli::write_json_pretty(out, &j)?;
+        if is_stdout(out) {
+            let text = serde_json::to_string_pretty(&j).context("cannot encode the transitions")?;
+            print_stdout(&format!("{text}\n"))?;
+        } else {
+            cloudloop_cli::write_json_pretty(out, &j)?;
+        }
     }
     if let (Some(f), Some(out)) = (a.frame, &a.out) {
         export_frame(&pkg, f, a.channel, out)?;

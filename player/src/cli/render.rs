@@ -1,4 +1,8 @@
 //! `render`: stream the endless sequence through the preview renderer into PNGs (and a GIF).
+//!
+//! Checked before anything is allocated or written: `--size` within
+//! [`cloudloop_preview::MAX_IMAGE_SIDE`] per side, `--frames` at least 1, `--gif` named .gif
+//! and not the package, `--out` holding no frame_N.png of an earlier run (unless `--force`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -6,7 +10,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use cloudloop_cli::image::{write_png, GifWriter};
-use cloudloop_cli::{parse_size, parse_vec3};
+use cloudloop_cli::paths::{
+    check_outputs, is_numbered, prepare_frame_dir, reject_dash, require_extension,
+};
+use cloudloop_cli::{note, parse_size, parse_vec3, Usage};
 use cloudloop_player::{Player, PlayerOptions};
 use cloudloop_preview::{Camera, Lighting, RenderScratch, RenderSettings, Volume};
 
@@ -24,7 +31,7 @@ pub enum LightingArg {
 pub struct RenderArgs {
     /// The package.
     pub package: PathBuf,
-    /// Output frames to render.
+    /// Output frames to render (at least 1).
     #[arg(long, default_value_t = 120)]
     pub frames: u64,
     /// Seed of the random walk.
@@ -33,12 +40,16 @@ pub struct RenderArgs {
     /// Source frame of output frame 0.
     #[arg(long, default_value_t = 0)]
     pub start: u32,
-    /// Image size.
+    /// Image size, at most 16384 pixels per side.
     #[arg(long, value_parser = parse_size, default_value = "256x256")]
     pub size: (usize, usize),
-    /// Folder for frame_000000.png, ... (created).
+    /// Folder for frame_000000.png, ... (created). A DIR that already holds frame_N.png files
+    /// is refused unless --force.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Delete the frame_N.png files of an earlier run in --out first (other files are kept).
+    #[arg(long)]
+    pub force: bool,
     /// Sun lighting: the package's precomputed L, or a ray march toward the sun per sample.
     #[arg(long, value_enum, default_value_t = LightingArg::Precomputed)]
     pub lighting: LightingArg,
@@ -71,10 +82,30 @@ pub struct RenderArgs {
     pub no_png: bool,
 }
 
+fn is_frame_file(name: &str) -> bool {
+    is_numbered(name, "frame_", &["png"])
+}
+
 pub fn run(a: &RenderArgs) -> Result<ExitCode> {
     let (width, height) = a.size;
     if a.fps == 0 {
-        return Err(cloudloop_cli::Usage("--fps must be at least 1".into()).into());
+        return Err(Usage("--fps must be at least 1".into()).into());
+    }
+    if a.frames == 0 {
+        return Err(
+            Usage("--frames must be at least 1 (an animation needs a frame)".into()).into(),
+        );
+    }
+    cloudloop_preview::settings::check_image_size(width, height)
+        .map_err(|e| Usage(format!("--size {width}x{height}: {e}")))?;
+    let rgb_len = width
+        .checked_mul(height)
+        .and_then(|p| p.checked_mul(3))
+        .ok_or_else(|| Usage(format!("--size {width}x{height} is too large")))?;
+    if let Some(g) = &a.gif {
+        reject_dash("--gif", g)?;
+        require_extension("--gif", g, "gif")?;
+        check_outputs(&[("the package", &a.package)], &[("--gif", g)])?;
     }
     let opts = PlayerOptions {
         seed: a.seed,
@@ -104,7 +135,13 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
         exposure: a.exposure,
         ..RenderSettings::default()
     };
-    cloudloop_cli::create_dir_all(&a.out)?;
+    if a.no_png {
+        cloudloop_cli::create_dir_all(&a.out)?;
+    } else {
+        let mut others: Vec<&std::path::Path> = vec![&a.package];
+        others.extend(a.gif.as_deref());
+        prepare_frame_dir("--out", &a.out, is_frame_file, a.force, &others)?;
+    }
     let mut gif = match &a.gif {
         Some(p) => {
             if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -117,7 +154,7 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
     let voxels = dims.iter().product::<usize>();
     let mut density = vec![0f32; voxels];
     let mut atten = vec![0f32; voxels];
-    let mut rgb = vec![0u8; width * height * 3];
+    let mut rgb = vec![0u8; rgb_len];
     let mut scratch = RenderScratch::new();
     let (mut t_play, mut t_render, mut t_write) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
     let mut crossfades = 0u64;
@@ -161,21 +198,21 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
     }
     let n = a.frames.max(1) as f64;
     let ms = |d: Duration| d.as_secs_f64() * 1e3 / n;
-    eprintln!(
+    note!(
         "cloudloop-play: rendered {} frames {width}x{height} ({crossfades} crossfades), lighting {:?}",
         a.frames, a.lighting
     );
-    eprintln!(
+    note!(
         "  play (decode + blend + dequantize) {:8.2} ms/frame\n  render                             {:8.2} ms/frame\n  png/gif encode                     {:8.2} ms/frame",
         ms(t_play),
         ms(t_render),
         ms(t_write)
     );
     if !a.no_png {
-        eprintln!("  frames in {}", a.out.display());
+        note!("  frames in {}", a.out.display());
     }
     if let Some(p) = &a.gif {
-        eprintln!("  animation {}", p.display());
+        note!("  animation {}", p.display());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -1,4 +1,8 @@
 //! `stream`: N output frames to a trace, files, and/or stdout.
+//!
+//! Checked before any work: `--trace` is not the package, `--out` holds no frame files of an
+//! earlier run (unless `--force`, which deletes those files only), `--threads` is at most
+//! [`MAX_THREADS`].
 
 use std::io::{ErrorKind, Write};
 use std::path::PathBuf;
@@ -7,7 +11,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use cloudloop_cli::npy::{write_npy, zyx};
-use cloudloop_cli::{write_file, OutputFile};
+use cloudloop_cli::paths::{check_outputs, is_numbered, prepare_frame_dir, reject_dash};
+use cloudloop_cli::{note, write_file, OutputFile, Usage};
 use cloudloop_player::{BlendMode, FrameView, Player, PlayerOptions};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -54,16 +59,21 @@ pub struct StreamArgs {
     /// Write one JSON object per output frame: {"frame", "a", "b", "w"}.
     #[arg(long, value_name = "FILE.jsonl")]
     pub trace: Option<PathBuf>,
-    /// Write every frame's density and attenuation into DIR (created).
+    /// Write every frame's density and attenuation into DIR (created). A DIR that already
+    /// holds density_N / attenuation_N files is refused unless --force.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// With --out: delete the density_N / attenuation_N files of an earlier run first (other
+    /// files in DIR are left alone).
+    #[arg(long, requires = "out")]
+    pub force: bool,
     /// File format for --out.
     #[arg(long, value_enum, default_value_t = OutFormat::Npy, requires = "out")]
     pub format: OutFormat,
     /// Write raw quantized frames (density plane, then attenuation plane) to stdout.
     #[arg(long)]
     pub stdout: bool,
-    /// Worker threads (0: one per core, 1: inline).
+    /// Worker threads (0: one per core, 1: inline; at most 256).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Skip the CRC check of raw chunks.
@@ -114,7 +124,28 @@ impl Outputs {
     }
 }
 
+/// The most worker threads `--threads` may ask for (decoding is memory-bound well before that;
+/// more only costs memory and scheduling).
+pub const MAX_THREADS: usize = 256;
+
+/// Whether `name` is one of the frame files `--out` writes.
+fn is_frame_file(name: &str) -> bool {
+    let ext = ["npy", "raw"];
+    is_numbered(name, "density_", &ext) || is_numbered(name, "attenuation_", &ext)
+}
+
 pub fn run(a: &StreamArgs) -> Result<ExitCode> {
+    if a.threads > MAX_THREADS {
+        return Err(Usage(format!(
+            "--threads {}: at most {MAX_THREADS} (0 = one per core)",
+            a.threads
+        ))
+        .into());
+    }
+    if let Some(t) = &a.trace {
+        reject_dash("--trace", t)?;
+        check_outputs(&[("the package", &a.package)], &[("--trace", t)])?;
+    }
     let opts = PlayerOptions {
         seed: a.seed,
         start: a.start,
@@ -126,17 +157,19 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
     let mut player = Player::open_with(&a.package, opts)?;
     let s = player.schedule();
     if s.start_adjusted() {
-        eprintln!(
+        note!(
             "cloudloop-play: {}: start frame {} is past the reachable region; starting at {}",
             a.package.display(),
             s.requested_start(),
             s.start()
         );
     }
-    let trace = a.trace.as_ref().map(OutputFile::create).transpose()?;
     if let Some(dir) = &a.out {
-        cloudloop_cli::create_dir_all(dir)?;
+        let mut others: Vec<&std::path::Path> = vec![&a.package];
+        others.extend(a.trace.as_deref());
+        prepare_frame_dir("--out", dir, is_frame_file, a.force, &others)?;
     }
+    let trace = a.trace.as_ref().map(OutputFile::create).transpose()?;
     let mut out = Outputs {
         trace,
         dir: a.out.clone().map(|d| (d, a.format)),
@@ -177,7 +210,7 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
         w.commit()?;
     }
     let secs = t0.elapsed().as_secs_f64();
-    eprintln!(
+    note!(
         "cloudloop-play: {frames} frames in {secs:.3} s ({:.1} fps), {crossfades} crossfades{}",
         frames as f64 / secs.max(1e-9),
         if closed { "; stdout closed" } else { "" }
