@@ -64,7 +64,7 @@ pub fn check_input_file(path: &Path) -> Result<()> {
                 && std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink());
             if dangling {
                 bail!(
-                    "{}: is a symbolic link to a file that does not exist",
+                    "{}: no such file: it is a symbolic link to a path that does not exist",
                     path.display()
                 )
             }
@@ -290,7 +290,7 @@ mod tests {
             let l = dir.path().join("link");
             std::os::unix::fs::symlink(dir.path().join("gone"), &l).unwrap();
             let e = check_input_file(&l).unwrap_err();
-            assert!(e.to_string().contains("does not exist"), "{e}");
+            assert!(e.to_string().contains("no such file: it is a symbolic link"), "{e}");
         }
     }
 

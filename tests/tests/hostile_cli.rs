@@ -123,9 +123,17 @@ fn run_in(dir: &Path, name: &str, args: &[&str]) -> Output {
         .unwrap()
 }
 
-/// Run, requiring exit status `code`, no panic, and an error message containing `needle`.
+/// Run (for at most a minute), requiring exit status `code`, no panic, and an error message
+/// containing `needle`.
 fn fails_with(name: &str, args: &[&str], code: i32, needle: &str) -> String {
-    let out = run(name, args);
+    let child = Command::new(bin(name))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_limited(child, Duration::from_secs(60), name);
     let t = text(&out);
     assert_eq!(out.status.code(), Some(code), "{name} {args:?}: {t}");
     assert!(!t.contains("panicked"), "{t}");
