@@ -31,7 +31,7 @@ demo: build
 	$(BIN)/cloudloop-bake $(SAMPLE) -o $(OUT)/steady.cloudloop --extinction 1.5
 	$(BIN)/cloudloop-play inspect $(OUT)/steady.cloudloop
 	$(BIN)/cloudloop-play render $(OUT)/steady.cloudloop --frames $(DEMO_FRAMES) --seed 7 \
-		--size $(DEMO_SIZE) --fov 28 --out $(OUT)/frames --gif $(OUT)/cloud.gif
+		--size $(DEMO_SIZE) --fov 28 --out $(OUT)/frames --force --gif $(OUT)/cloud.gif
 	@echo "demo: package $(OUT)/steady.cloudloop, frames $(OUT)/frames/, animation $(OUT)/cloud.gif"
 
 bench:
