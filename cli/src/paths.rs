@@ -290,7 +290,11 @@ mod tests {
             let l = dir.path().join("link");
             std::os::unix::fs::symlink(dir.path().join("gone"), &l).unwrap();
             let e = check_input_file(&l).unwrap_err();
-            assert!(e.to_string().contains("no such file: it is a symbolic link"), "{e}");
+            assert!(
+                e.to_string()
+                    .contains("no such file: it is a symbolic link"),
+                "{e}"
+            );
         }
     }
 
