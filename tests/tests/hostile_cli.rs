@@ -803,6 +803,11 @@ fn bake_options_are_range_checked() {
     let r = wait_limited(child, Duration::from_secs(20), "bake of a FIFO");
     assert_eq!(r.status.code(), Some(1));
     assert!(text(&r).contains("FIFO"), "{}", text(&r));
+    let node = dir.path().join("zero.npy");
+    if mknod_null(&node) {
+        fails_with(BAKE, &[s(&node), "-o", o], 1, "character device");
+        fails_with(PLAY, &["inspect", s(&node)], 1, "character device");
+    }
 }
 
 #[test]
