@@ -676,15 +676,18 @@ fn signals_remove_the_temporary_file_and_reraise() {
         let temp = outs
             .path()
             .join(format!(".clouds.cloudloop.tmp-{}", child.id()));
+        // Wait for the package writer's temporary file to hold data (the output check's probe
+        // file, created and removed at the start, stays empty).
+        let has_data = || std::fs::metadata(&temp).is_ok_and(|m| m.len() > 0);
         let t = Instant::now();
-        while !temp.exists() && child.try_wait().unwrap().is_none() {
+        while !has_data() && child.try_wait().unwrap().is_none() {
             assert!(
                 t.elapsed() < Duration::from_secs(120),
                 "no temporary file appeared"
             );
             std::thread::sleep(Duration::from_micros(200));
         }
-        let writing = temp.exists();
+        let writing = has_data();
         kill(sig, child.id());
         let status = child.wait().unwrap();
         if status.success() {
