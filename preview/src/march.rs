@@ -699,6 +699,63 @@ mod tests {
     }
 
     #[test]
+    fn camera_errors_say_what_is_wrong() {
+        let n = 8;
+        let rho = vec![0.1f32; n * n * n];
+        let settings = RenderSettings {
+            width: 4,
+            height: 4,
+            ..RenderSettings::default()
+        };
+        let ok = Lighting::Raymarch { step: 0.5 };
+        let mut out = vec![0u8; 4 * 4 * 3];
+        let cam = Camera::framing([n; 3], [1.0; 3]);
+        let mut msg = |c: &Camera| match render(&rho, [n; 3], [1.0; 3], c, ok, &settings, &mut out)
+        {
+            Err(RenderError::InvalidCamera(m)) => m,
+            other => panic!("{other:?}"),
+        };
+        let same = Camera {
+            target: cam.eye,
+            ..cam
+        };
+        assert!(msg(&same).contains("eye equals target"));
+        let far = Camera {
+            eye: [1e30, 0.0, 0.0],
+            ..cam
+        };
+        let m = msg(&far);
+        assert!(m.contains("too far") && !m.contains("equals target"), "{m}");
+        let parallel = Camera {
+            up: [0.0; 3],
+            ..cam
+        };
+        assert!(msg(&parallel).contains("up is parallel"));
+        // A tiny eye-to-target distance (its f32 square underflows) still renders.
+        let close = Camera {
+            eye: [0.0, 0.0, 0.0],
+            target: [1e-30, 1e-30, 1e-30],
+            up: [0.0, 0.0, 1.0],
+            ..cam
+        };
+        assert!(render(&rho, [n; 3], [1.0; 3], &close, ok, &settings, &mut out).is_ok());
+    }
+
+    #[test]
+    fn image_sizes_are_bounded() {
+        use crate::settings::{check_image_size, MAX_IMAGE_SIDE};
+        assert!(check_image_size(1, MAX_IMAGE_SIDE).is_ok());
+        for (w, h) in [
+            (0, 1),
+            (1, 0),
+            (MAX_IMAGE_SIDE + 1, 1),
+            (usize::MAX, usize::MAX),
+        ] {
+            assert!(check_image_size(w, h).is_err(), "{w}x{h}");
+        }
+    }
+
+    #[test]
     fn bad_buffers_are_errors() {
         let n = 8;
         let rho = vec![0.1f32; n * n * n];
