@@ -227,13 +227,33 @@ fn check_options(args: &Args) -> anyhow::Result<()> {
     reject_dash("-o", &args.output)
 }
 
-/// Inputs named directly (not folders, not glob patterns) that exist must be regular files
-/// (before the expansion, which would call a FIFO or a device "no such file").
+/// Every input frame must be a regular file, checked before the expansion so that the message
+/// says what it is instead (a FIFO, a device, a dangling link): inputs named directly, and the
+/// frame-named entries of folders and glob matches.
 fn check_named_inputs(args: &Args) -> anyhow::Result<()> {
+    let frame_named = |p: &Path| ingest::InputKind::from_path(p).is_some();
     for input in &args.inputs {
         let p = Path::new(input);
-        if !p.is_dir() && std::fs::symlink_metadata(p).is_ok() {
+        if p.is_dir() {
+            // Unreadable folders are reported by the expansion.
+            let Ok(entries) = std::fs::read_dir(p) else {
+                continue;
+            };
+            for e in entries.flatten() {
+                let q = e.path();
+                if frame_named(&q) {
+                    check_input_file(&q)?;
+                }
+            }
+        } else if std::fs::symlink_metadata(p).is_ok() {
             check_input_file(p)?;
+        } else if input.contains(['*', '?', '[']) {
+            // Invalid patterns are reported by the expansion.
+            for q in glob::glob(input).into_iter().flatten().flatten() {
+                if frame_named(&q) {
+                    check_input_file(&q)?;
+                }
+            }
         }
     }
     Ok(())

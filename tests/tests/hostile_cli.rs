@@ -806,6 +806,15 @@ fn bake_options_are_range_checked() {
     let r = wait_limited(child, Duration::from_secs(20), "bake of a FIFO");
     assert_eq!(r.status.code(), Some(1));
     assert!(text(&r).contains("FIFO"), "{}", text(&r));
+    // ... also inside an input folder or matched by a glob (not "a dangling symlink").
+    let sub = dir.path().join("with-fifo");
+    write_frames(&sub);
+    mkfifo(&sub.join("frame_0020.npy"));
+    let pattern = format!("{}/frame_*.npy", s(&sub));
+    for input in [s(&sub), pattern.as_str()] {
+        let t = fails_with(BAKE, &[input, "-o", o], 1, "frame_0020.npy: is a FIFO");
+        assert!(!t.contains("dangling"), "{t}");
+    }
     let node = dir.path().join("zero.npy");
     if mknod_null(&node) {
         fails_with(BAKE, &[s(&node), "-o", o], 1, "character device");
