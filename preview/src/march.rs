@@ -12,6 +12,10 @@ use crate::image::linear_to_srgb8;
 use crate::settings::{Lighting, RenderSettings, Volume};
 use crate::RenderError;
 
+/// How far the camera may be from the volume's centre, in volume diagonals: beyond that an f32
+/// ray position cannot resolve a voxel.
+pub const MAX_EYE_DISTANCE_DIAGONALS: f64 = 1e4;
+
 /// Camera rays stop once the transmittance falls below this.
 pub const MIN_TRANSMITTANCE: f32 = 1e-3;
 
@@ -123,11 +127,32 @@ impl RenderScratch {
                 "{camera:?} is not finite"
             )));
         }
-        let forward = (target - eye).normalize_or_zero();
-        let right = forward.cross(up).normalize_or_zero();
-        if forward == Vec3::ZERO || right == Vec3::ZERO {
+        if eye == target {
             return Err(RenderError::InvalidCamera(format!(
-                "{camera:?}: eye equals target or up is parallel to the view direction"
+                "{camera:?}: eye equals target"
+            )));
+        }
+        // In f64: a long or tiny eye-to-target vector overflows or underflows in f32.
+        let forward = (target.as_dvec3() - eye.as_dvec3())
+            .normalize_or_zero()
+            .as_vec3();
+        // Far away, f32 ray positions lose all precision (and marches stop advancing).
+        let world_size = volume.dims.map(|n| n.max(1) as f64);
+        let diag = glam::DVec3::from_array(world_size) * glam::DVec3::from_array(volume.voxel_size);
+        let limit = MAX_EYE_DISTANCE_DIAGONALS * diag.length();
+        let centre = 0.5 * diag;
+        let dist = eye.as_dvec3().distance(centre);
+        if dist > limit || forward == Vec3::ZERO {
+            return Err(RenderError::InvalidCamera(format!(
+                "{camera:?}: the eye is {dist:.3e} world units from the volume, more than \
+                 {MAX_EYE_DISTANCE_DIAGONALS:e} volume diagonals ({limit:.3e}): too far for \
+                 f32 rays"
+            )));
+        }
+        let right = forward.cross(up).normalize_or_zero();
+        if right == Vec3::ZERO {
+            return Err(RenderError::InvalidCamera(format!(
+                "{camera:?}: up is parallel to the view direction (or zero)"
             )));
         }
         if !(camera.fov_y_deg > 0.1 && camera.fov_y_deg < 179.0) {
@@ -671,6 +696,63 @@ mod tests {
         }
         // Rows higher in the image see more of the blue top colour (gradient, not constant).
         assert!(img[2] > img[3 * 40 * 29 + 2] || img[0] < img[3 * 40 * 29]);
+    }
+
+    #[test]
+    fn camera_errors_say_what_is_wrong() {
+        let n = 8;
+        let rho = vec![0.1f32; n * n * n];
+        let settings = RenderSettings {
+            width: 4,
+            height: 4,
+            ..RenderSettings::default()
+        };
+        let ok = Lighting::Raymarch { step: 0.5 };
+        let mut out = vec![0u8; 4 * 4 * 3];
+        let cam = Camera::framing([n; 3], [1.0; 3]);
+        let mut msg = |c: &Camera| match render(&rho, [n; 3], [1.0; 3], c, ok, &settings, &mut out)
+        {
+            Err(RenderError::InvalidCamera(m)) => m,
+            other => panic!("{other:?}"),
+        };
+        let same = Camera {
+            target: cam.eye,
+            ..cam
+        };
+        assert!(msg(&same).contains("eye equals target"));
+        let far = Camera {
+            eye: [1e30, 0.0, 0.0],
+            ..cam
+        };
+        let m = msg(&far);
+        assert!(m.contains("too far") && !m.contains("equals target"), "{m}");
+        let parallel = Camera {
+            up: [0.0; 3],
+            ..cam
+        };
+        assert!(msg(&parallel).contains("up is parallel"));
+        // A tiny eye-to-target distance (its f32 square underflows) still renders.
+        let close = Camera {
+            eye: [0.0, 0.0, 0.0],
+            target: [1e-30, 1e-30, 1e-30],
+            up: [0.0, 0.0, 1.0],
+            ..cam
+        };
+        assert!(render(&rho, [n; 3], [1.0; 3], &close, ok, &settings, &mut out).is_ok());
+    }
+
+    #[test]
+    fn image_sizes_are_bounded() {
+        use crate::settings::{check_image_size, MAX_IMAGE_SIDE};
+        assert!(check_image_size(1, MAX_IMAGE_SIDE).is_ok());
+        for (w, h) in [
+            (0, 1),
+            (1, 0),
+            (MAX_IMAGE_SIDE + 1, 1),
+            (usize::MAX, usize::MAX),
+        ] {
+            assert!(check_image_size(w, h).is_err(), "{w}x{h}");
+        }
     }
 
     #[test]
