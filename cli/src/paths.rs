@@ -20,34 +20,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use cloudloop_format::atomic::same_file;
+use cloudloop_format::atomic::{kind_of, same_file};
 
 use crate::Usage;
-
-/// What a file system entry that is not a regular file is, in words.
-fn kind_of(ft: std::fs::FileType) -> &'static str {
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::FileTypeExt;
-        if ft.is_fifo() {
-            return "a FIFO (named pipe)";
-        }
-        if ft.is_socket() {
-            return "a socket";
-        }
-        if ft.is_char_device() {
-            return "a character device";
-        }
-        if ft.is_block_device() {
-            return "a block device";
-        }
-    }
-    if ft.is_dir() {
-        "a folder"
-    } else {
-        "not a regular file"
-    }
-}
 
 /// Refuse an input that is missing or not a regular file (following symbolic links), without
 /// opening it: opening a FIFO would block until a writer appears.

@@ -154,8 +154,9 @@ pub fn remove_stale_temps(dir: &Path, name: &str) -> Vec<PathBuf> {
     removed
 }
 
-/// What a non-regular file system entry is, in words (for error messages).
-fn kind_of(ft: std::fs::FileType) -> &'static str {
+/// What a non-regular file system entry is, in words (for error messages): "a FIFO (named
+/// pipe)", "a socket", "a character device", "a block device", "a folder".
+pub fn kind_of(ft: std::fs::FileType) -> &'static str {
     #[cfg(unix)]
     {
         use std::os::unix::fs::FileTypeExt;
