@@ -6,11 +6,14 @@
 //! [`attenuation`] (eq. 3), [`quantize`], and [`pipeline`] which runs them and writes the package.
 //! Simulated test sequences are the `cloudloop-synth` crate's; command-line support is
 //! `cloudloop-cli`'s; [`record`] is the canonical record of the options a package was baked
-//! with.
+//! with. [`incremental`] runs the bake as a build step (the `--if-changed` up-to-date check) and
+//! [`depfile`] writes the Make-format dependency file of `--depfile`.
 #![forbid(unsafe_code)]
 
 pub mod attenuation;
+pub mod depfile;
 pub mod distance;
+pub mod incremental;
 pub mod ingest;
 pub mod pipeline;
 pub mod quantize;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::sync::Mutex;
 
 use clap::{Parser, ValueEnum};
+use cloudloop_bake::incremental::{BuildStep, Outcome};
 use cloudloop_bake::ingest::{self, RawSpec, RawType};
 use cloudloop_bake::pipeline::{self, BakeOptions, BakeSummary, Observer, Stage};
 use cloudloop_bake::transition::TransitionOptions;
@@ -91,9 +92,20 @@ struct Args {
     /// Print nothing but errors.
     #[arg(short, long)]
     quiet: bool,
-    /// Print the final summary as JSON.
+    /// Print the final summary as JSON (with "up_to_date" and "inputs").
     #[arg(long)]
     json: bool,
+    /// Build step: do nothing (but touch OUT) when OUT was baked from the same inputs (names,
+    /// order, content hashes) with the same options by this version.
+    #[arg(long)]
+    if_changed: bool,
+    /// With --if-changed: leave an up-to-date OUT's modification time alone (ninja restat = 1).
+    #[arg(long, requires = "if_changed")]
+    no_touch: bool,
+    /// Build step: write a Make-format dependency file (inputs and input folders) for make,
+    /// ninja or CMake.
+    #[arg(long, value_name = "OUT.d")]
+    depfile: Option<PathBuf>,
 }
 
 struct Bars {
@@ -210,12 +222,31 @@ fn run(args: Args) -> anyhow::Result<()> {
         bar: Mutex::new(None),
         quiet: args.quiet,
     };
-    let summary = pipeline::bake(&inputs, &args.output, &opts, &obs)?;
+    let step = BuildStep {
+        output: &args.output,
+        depfile: args.depfile.as_deref(),
+        if_changed: args.if_changed,
+        touch: !args.no_touch,
+        patterns: &args.inputs,
+        inputs: &inputs,
+    };
+    let quiet = args.quiet;
+    let outcome = step.run(&opts, &obs, &|m| {
+        if !quiet {
+            eprintln!("cloudloop-bake: {m}");
+        }
+    })?;
     if args.json {
-        let json = serde_json::to_string_pretty(&summary)?;
+        let json = serde_json::to_string_pretty(&outcome.to_json(&args.output, &inputs)?)?;
         cloudloop_cli::output::print_stdout(&format!("{json}\n"))?;
     } else if !args.quiet {
-        cloudloop_cli::output::print_stdout(&summary_text(&summary))?;
+        let text = match &outcome {
+            Outcome::UpToDate { frames, .. } => {
+                format!("{} is up to date ({frames} frames)\n", args.output.display())
+            }
+            Outcome::Baked { summary, .. } => summary_text(summary),
+        };
+        cloudloop_cli::output::print_stdout(&text)?;
     }
     Ok(())
 }

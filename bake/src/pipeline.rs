@@ -173,7 +173,8 @@ pub fn normalise_sun(s: [f32; 3]) -> Result<[f32; 3], BakeError> {
     Ok(s.map(|v| v / n))
 }
 
-fn tool_version() -> String {
+/// The `tool_version` this bake records (`cloudloop-bake X.Y.Z`).
+pub fn tool_version() -> String {
     format!("cloudloop-bake {}", env!("CARGO_PKG_VERSION"))
 }
 

@@ -13,7 +13,8 @@ use crate::pipeline::{normalise_sun, BakeOptions};
 
 /// The record of `opts`, in canonical form. The sun is recorded normalised (what the bake uses;
 /// an unusable sun, which the bake refuses, is recorded as given); `chunk_slices` as given
-/// (`auto` when chosen by the bake from the grid).
+/// (`auto` when chosen by the bake from the grid). `source_hash` is not an option but the digest
+/// the sources' hashes are (`ingest::SOURCE_HASH`): it decides the `sources` bytes too.
 pub fn options_record(opts: &BakeOptions) -> Vec<BakeOption> {
     let t = &opts.transition;
     let sun = normalise_sun(opts.sun).unwrap_or(opts.sun);
@@ -46,6 +47,7 @@ pub fn options_record(opts: &BakeOptions) -> Vec<BakeOption> {
                 .map_or_else(|| "none".to_string(), |r| r.ty.to_string()),
         ),
         ("sigma", t.sigma_factor.to_string()),
+        ("source_hash", crate::ingest::SOURCE_HASH.to_string()),
         ("sun", vec3(sun)),
     ]
     .into_iter()
@@ -79,6 +81,7 @@ mod tests {
         assert_eq!(get(&r, "codec"), "zstd");
         assert_eq!(get(&r, "raw.dims"), "none");
         assert_eq!(get(&r, "chunk_slices"), "auto");
+        assert_eq!(get(&r, "source_hash"), "xxh3-64");
         type Edit = Box<dyn Fn(&mut BakeOptions)>;
         let edits: Vec<(&str, Edit)> = vec![
             ("alpha", Box::new(|o| o.transition.alpha = 0.5)),

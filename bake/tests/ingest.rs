@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use cloudloop_bake::ingest::{
-    expand_inputs, fnv1a64_hex, load_sequence, IngestError, IngestOptions, RawSpec, RawType,
+    expand_inputs, source_hash, load_sequence, IngestError, IngestOptions, RawSpec, RawType,
     Sequence,
 };
 
@@ -179,7 +179,7 @@ fn check_sample(set: &str, expected_frames: usize) -> Sequence {
         }
         let bytes = std::fs::read(&paths[i]).unwrap();
         assert_eq!(seq.sources[i].name, row.file);
-        assert_eq!(seq.sources[i].hash, fnv1a64_hex(&bytes));
+        assert_eq!(seq.sources[i].hash, source_hash(&bytes));
     }
     seq
 }

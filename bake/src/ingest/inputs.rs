@@ -72,9 +72,10 @@ pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
     let mut found: Vec<PathBuf> = Vec::new();
     for input in inputs {
         let path = Path::new(input);
-        if path.is_file() {
+        let form = InputForm::of(input);
+        if form == Some(InputForm::File) {
             found.push(path.to_path_buf());
-        } else if path.is_dir() {
+        } else if form == Some(InputForm::Folder) {
             let before = found.len();
             let entries = std::fs::read_dir(path).map_err(|source| IngestError::Io {
                 path: path.to_path_buf(),
@@ -97,7 +98,7 @@ pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
                     reason: "folder contains no .vdb, .npy or .raw files".to_owned(),
                 });
             }
-        } else if input.contains(['*', '?', '[']) {
+        } else if form == Some(InputForm::Glob) {
             let paths = glob::glob(input).map_err(|e| IngestError::NoInputs {
                 input: input.clone(),
                 reason: format!("invalid glob pattern: {e}"),
@@ -141,6 +142,82 @@ pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
     let mut seen = HashSet::new();
     found.retain(|p| seen.insert(std::fs::canonicalize(p).unwrap_or_else(|_| p.clone())));
     Ok(found)
+}
+
+/// How [`expand_inputs`] reads one input: a file as is, a folder by listing it, a glob pattern
+/// by walking the folders it names; `None`: none of these (an error).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum InputForm {
+    File,
+    Folder,
+    Glob,
+}
+
+impl InputForm {
+    fn of(input: &str) -> Option<InputForm> {
+        let path = Path::new(input);
+        if path.is_file() {
+            Some(InputForm::File)
+        } else if path.is_dir() {
+            Some(InputForm::Folder)
+        } else if has_wildcard(input) {
+            Some(InputForm::Glob)
+        } else {
+            None
+        }
+    }
+}
+
+fn has_wildcard(s: &str) -> bool {
+    s.contains(['*', '?', '['])
+}
+
+/// The folders whose listing [`expand_inputs`] reads for `inputs`, for a dependency file: a frame
+/// added to or removed from one of them changes that folder's modification time, so a build
+/// system that depends on the folders re-runs the bake. A folder input gives itself; a glob
+/// pattern gives its literal leading folder (`.` when it starts with a wildcard component) and
+/// every folder matched by a longer prefix of its folder part (`sim/run*/f_*.vdb`: `sim` and
+/// each `sim/run*` folder). A file input gives nothing. Sorted, without duplicates;
+/// inputs that [`expand_inputs`] refuses give nothing either.
+pub fn expanded_folders(inputs: &[String]) -> Vec<PathBuf> {
+    let mut folders = Vec::new();
+    for input in inputs {
+        match InputForm::of(input) {
+            Some(InputForm::Folder) => folders.push(Path::new(input).components().collect()),
+            Some(InputForm::Glob) => glob_folders(input, &mut folders),
+            Some(InputForm::File) | None => {}
+        }
+    }
+    folders.sort();
+    folders.dedup();
+    folders
+}
+
+/// The folders a glob pattern walks (see [`expanded_folders`]).
+fn glob_folders(pattern: &str, out: &mut Vec<PathBuf>) {
+    let comps: Vec<_> = Path::new(pattern).components().collect();
+    let Some((_, dirs)) = comps.split_last() else {
+        return;
+    };
+    let literal = dirs
+        .iter()
+        .take_while(|c| !has_wildcard(&c.as_os_str().to_string_lossy()))
+        .count();
+    let lead: PathBuf = dirs[..literal].iter().collect();
+    out.push(if lead.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        lead
+    });
+    for k in literal..dirs.len() {
+        let prefix: PathBuf = dirs[..=k].iter().collect();
+        let Some(prefix) = prefix.to_str() else {
+            continue;
+        };
+        if let Ok(paths) = glob::glob(prefix) {
+            out.extend(paths.filter_map(Result::ok).filter(|p| p.is_dir()));
+        }
+    }
 }
 
 /// Sorts paths by natural order of their file names (digit runs compare as numbers, letters

@@ -23,14 +23,14 @@
 //! Every frame is validated: non-finite values and negative densities are errors naming the file
 //! and the voxel (negatives are clamped to 0 with one warning per file when
 //! [`IngestOptions::clamp`] is set); all-zero frames give a warning. Files are read in parallel;
-//! the first error in frame order is reported. [`SourceInfo::hash`] is the 64-bit FNV-1a of the
-//! file bytes ([`fnv1a64`]).
+//! the first error in frame order is reported. [`SourceInfo::hash`] is the XXH3-64 digest of the
+//! file bytes ([`source_hash`], named by [`SOURCE_HASH`]).
 //!
 //! Memory: NumPy/raw frames are decoded straight into their final dense arrays. A VDB frame is
 //! first densified over its *own* active bounding box, then copied into the union box and the
 //! own-box copy dropped, so the peak stays below about twice the dense f32 sequence.
 //!
-//! Code map: `inputs` (paths, folders, globs → ordered frame files), `npy`, `raw` and `vdb` (one
+//! Code map: `hash` (the source content hash), `inputs` (paths, folders, globs → ordered frame files), `npy`, `raw` and `vdb` (one
 //! decoder per kind; `vdb` is the only caller of vdb-rs), `guard` (the panic boundary around
 //! vdb-rs and npyz), `values` (per-frame validation and clamping), `union` (VDB frames aligned on
 //! the union of their active boxes), `error` ([`IngestError`]), and here the options, the
@@ -38,6 +38,7 @@
 
 mod error;
 mod guard;
+mod hash;
 mod inputs;
 mod npy;
 mod raw;
@@ -52,7 +53,8 @@ use cloudloop_format::SourceInfo;
 use rayon::prelude::*;
 
 pub use error::IngestError;
-pub use inputs::{expand_inputs, sort_natural, InputKind, FRAME_EXTENSIONS};
+pub use hash::{source_hash, source_hash_file, SOURCE_HASH};
+pub use inputs::{expand_inputs, expanded_folders, sort_natural, InputKind, FRAME_EXTENSIONS};
 use values::validate_values;
 
 /// Largest dense frame (voxels) ingest will allocate: 2^30 voxels = 4 GiB of f32 per frame.
@@ -141,29 +143,13 @@ pub struct Sequence {
     pub background: f32,
     /// Dense f32 frames in input order, `idx = x + nx * (y + ny * z)`.
     pub frames: Vec<Vec<f32>>,
-    /// One entry per frame: file name and FNV-1a 64 hash of the file bytes.
+    /// One entry per frame: file name and [`source_hash`] of the file bytes.
     pub sources: Vec<SourceInfo>,
     /// Non-fatal findings, in frame order, each naming its file.
     pub warnings: Vec<String>,
     /// VDB only: inclusive index bounding box `(min, max)` of the union of all frames' active
     /// voxels and tiles; `dims = max - min + 1`, `index_origin = min`.
     pub union_box: Option<([i32; 3], [i32; 3])>,
-}
-
-/// 64-bit FNV-1a hash: start from the offset basis 0xcbf29ce484222325; for every byte, xor it
-/// into the low bits, then multiply by the FNV prime 0x100000001b3 (mod 2^64).
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
-
-/// [`fnv1a64`] as 16 lowercase hex digits (the format of [`SourceInfo::hash`]).
-pub fn fnv1a64_hex(bytes: &[u8]) -> String {
-    format!("{:016x}", fnv1a64(bytes))
 }
 
 /// One file after reading and validation, before cross-frame checks.
@@ -266,7 +252,7 @@ fn load_all<B: Send>(
     Ok((sources, warnings, bodies))
 }
 
-/// Reads a file and its [`SourceInfo`] (name and FNV-1a hash).
+/// Reads a file and its [`SourceInfo`] (name and [`source_hash`]).
 fn read_file(path: &Path) -> Result<(Vec<u8>, SourceInfo), IngestError> {
     let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
         path: path.to_path_buf(),
@@ -277,7 +263,7 @@ fn read_file(path: &Path) -> Result<(Vec<u8>, SourceInfo), IngestError> {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| path.display().to_string()),
-        hash: fnv1a64_hex(&bytes),
+        hash: source_hash(&bytes),
     };
     Ok((bytes, source))
 }

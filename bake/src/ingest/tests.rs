@@ -11,16 +11,6 @@ fn sample(set: &str, file: &str) -> PathBuf {
 }
 
 #[test]
-fn fnv1a64_matches_published_vectors() {
-    // Test vectors of the FNV reference implementation (64-bit FNV-1a).
-    assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
-    assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
-    assert_eq!(fnv1a64(b"foobar"), 0x8594_4171_f739_67e8);
-    assert_eq!(fnv1a64_hex(b"a"), "af63dc4c8601ec8c");
-    assert_eq!(fnv1a64_hex(b""), "cbf29ce484222325");
-}
-
-#[test]
 fn natural_sort_orders_digit_runs_numerically() {
     let mut v: Vec<PathBuf> = [
         "b/frame_10.npy",
