@@ -44,6 +44,8 @@ pub struct Config {
     pub scale_frames: usize,
     /// Repetitions of the fast/naive distance kernels.
     pub distance_reps: usize,
+    /// `--only build-step`: the workload and the build-step section alone.
+    pub only_build_step: bool,
 }
 
 impl Config {
@@ -60,6 +62,7 @@ impl Config {
             scale_sides: vec![32, 48, 64],
             scale_frames: 16,
             distance_reps: 3,
+            only_build_step: false,
         }
     }
     fn full() -> Config {
@@ -75,6 +78,7 @@ impl Config {
             scale_sides: vec![32, 64, 128],
             scale_frames: 32,
             distance_reps: 2,
+            only_build_step: false,
         }
     }
 }
@@ -86,17 +90,21 @@ fn samples_dir() -> Option<PathBuf> {
         .find(|p| p.join("mantaflow-steady").is_dir())
 }
 
-const USAGE: &str = "usage: cloudloop-bench [--quick | --full]
+const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-step]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
+  --only build-step  the machine limits, the workload and the --if-changed section only
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
     let mut cfg = Config::quick();
-    for a in std::env::args().skip(1) {
+    let mut only = None;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
         match a.as_str() {
             "--quick" => cfg = Config::quick(),
             "--full" => cfg = Config::full(),
+            "--only" => only = Some(args.next().unwrap_or_default()),
             "-h" | "--help" => {
                 println!("{USAGE}");
                 return ExitCode::SUCCESS;
@@ -106,6 +114,18 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
         }
+    }
+    match only.as_deref() {
+        None => {}
+        Some("build-step") => cfg.only_build_step = true,
+        Some(other) => {
+            eprintln!("cloudloop-bench: --only {other:?}: the only section is build-step\n{USAGE}");
+            return ExitCode::from(2);
+        }
+    }
+    if cfg.only_build_step {
+        // No other sequences: the workload alone.
+        cfg.march_sides = vec![cfg.side];
     }
     match run(&cfg) {
         Ok(()) => ExitCode::SUCCESS,
@@ -147,6 +167,12 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
 
     let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
     ctx.workload(&mut r)?;
+    if cfg.only_build_step {
+        ctx.write_workload(&mut r)?;
+        ctx.build_step(&mut r)?;
+        r.summary();
+        return Ok(());
+    }
     ctx.distances(&mut r);
     ctx.attenuation(&mut r);
     ctx.write_workload(&mut r)?;
@@ -160,6 +186,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     ctx.blend(&mut r)?;
     ctx.render(&mut r, samples.as_deref())?;
     ctx.scaling(&mut r)?;
+    ctx.build_step(&mut r)?;
 
     r.summary();
     r.section("end");

@@ -128,7 +128,8 @@ impl ChannelInfo {
 pub struct SourceInfo {
     /// File name (no directory) of the source frame.
     pub name: String,
-    /// Content hash of the source file: 64-bit FNV-1a of its bytes, as 16 lowercase hex digits.
+    /// Content hash of the source file's bytes, as 16 lowercase hex digits: XXH3-64 when the
+    /// bake options record `source_hash = xxh3-64`, else (1.0 and earlier 1.1 bakes) FNV-1a-64.
     pub hash: String,
 }
 

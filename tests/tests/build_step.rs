@@ -453,3 +453,69 @@ fn depfile_problems_fail_before_any_work() {
     assert!(o.status.success(), "{err}");
     assert!(err.contains("is written into the input folder"), "{err}");
 }
+
+/// The `build.rs` of docs/BUILD.md in a crate of its own, built by the cargo that built this
+/// test (offline: the crate has no dependencies).
+#[test]
+fn cargo_build_script_recipe_reruns_exactly_when_needed() {
+    let dir = tempdir();
+    let d = dir.path();
+    std::fs::write(
+        d.join("Cargo.toml"),
+        "[package]\nname = \"clouds\"\nversion = \"0.1.0\"\nedition = \"2021\"\n\n[workspace]\n",
+    )
+    .unwrap();
+    std::fs::create_dir(d.join("src")).unwrap();
+    std::fs::write(
+        d.join("src/lib.rs"),
+        "pub const PACKAGE: &str = env!(\"CLOUD_PACKAGE\");\n",
+    )
+    .unwrap();
+    std::fs::write(d.join("build.rs"), recipe("cargo")).unwrap();
+    let frames = d.join("assets/frames");
+    write_frames(&frames, FRAMES);
+    let cargo = option_env!("CARGO").unwrap_or("cargo");
+    // Whether cargo ran the build script, and the package it left in OUT_DIR.
+    let build = |label: &str| -> (bool, PathBuf) {
+        let out = Command::new(cargo)
+            .current_dir(d)
+            .args(["build", "--offline", "-v"])
+            .env("CARGO_TARGET_DIR", d.join("target"))
+            .env("CLOUDLOOP_BAKE", bin("cloudloop-bake"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{label}: cargo build failed:\n{err}");
+        let ran = err.contains("build-script-build`");
+        let build_dir = d.join("target/debug/build");
+        let package = std::fs::read_dir(&build_dir)
+            .unwrap()
+            .map(|e| e.unwrap().path().join("out/cloud.cloudloop"))
+            .find(|p| p.exists())
+            .unwrap_or_else(|| panic!("{label}: no package in {}", build_dir.display()));
+        (ran, package)
+    };
+    let (ran, package) = build("first build");
+    assert!(ran);
+    let frames_of = |p: &Path| Package::open(p).unwrap().meta().frames;
+    assert_eq!(frames_of(&package), FRAMES as u32);
+    let bytes = std::fs::read(&package).unwrap();
+    assert!(!build("second build").0);
+
+    wait_past(&package);
+    touch(&frame_path(&frames, 2));
+    assert!(build("a frame touched").0);
+    assert_eq!(std::fs::read(&package).unwrap(), bytes, "touched: not re-baked");
+    assert!(!build("after the touch").0);
+
+    wait_past(&package);
+    std::fs::write(frame_path(&frames, 5), frame(5, 0.5)).unwrap();
+    assert!(build("a frame's content changed").0);
+    assert_ne!(std::fs::read(&package).unwrap(), bytes);
+
+    wait_past(&package);
+    std::fs::write(frame_path(&frames, FRAMES), frame(FRAMES, 1.0)).unwrap();
+    assert!(build("a frame added").0);
+    assert_eq!(frames_of(&package), FRAMES as u32 + 1);
+    assert!(!build("after the addition").0);
+}

@@ -1,11 +1,12 @@
 //! The sections of the table, one file per stage, in the order they run: machine limits (here),
 //! `workload`, `distance` (eq. 1), `attenuation` (eq. 3), `bake` (end to end, as a child
 //! process), `player`, `blend` (eq. 5 vs eq. 6), the renderer (here, measured by
-//! `crate::render`), and `scaling`.
+//! `crate::render`), `scaling`, and `build_step` (`--if-changed` against the bake).
 
 mod attenuation;
 mod bake;
 mod blend;
+mod build_step;
 mod distance;
 mod player;
 mod scaling;
