@@ -125,7 +125,11 @@ pub fn write(
 }
 
 /// Refuses a depfile path that names the package `target` (existing or not) or an input.
-pub fn check_distinct(depfile: &Path, target: &Path, inputs: &[PathBuf]) -> Result<(), DepfileError> {
+pub fn check_distinct(
+    depfile: &Path,
+    target: &Path,
+    inputs: &[PathBuf],
+) -> Result<(), DepfileError> {
     let same = |what, other: &Path| DepfileError::SameFile {
         depfile: depfile.to_path_buf(),
         what,
@@ -197,7 +201,10 @@ mod tests {
         );
         let err = render(Path::new("out.d"), Path::new("o"), &["a\nb".into()]).unwrap_err();
         let msg = err.to_string();
-        assert!(msg.starts_with("out.d: ") && msg.contains("line break"), "{msg}");
+        assert!(
+            msg.starts_with("out.d: ") && msg.contains("line break"),
+            "{msg}"
+        );
     }
 
     #[test]

@@ -71,22 +71,18 @@ pub fn check(out: &Path, inputs: &[PathBuf], opts: &BakeOptions) -> Freshness {
     }
     for (i, (s, p)) in meta.sources.iter().zip(inputs).enumerate() {
         if p.file_name().map(|n| n.to_string_lossy()).as_deref() != Some(s.name.as_str()) {
-            return stale(format!(
-                "frame {i} was {}, is now {}",
-                s.name,
-                p.display()
-            ));
+            return stale(format!("frame {i} was {}, is now {}", s.name, p.display()));
         }
     }
-    let changed = meta
-        .sources
-        .par_iter()
-        .zip(inputs)
-        .find_map_first(|(s, p)| match source_hash_file(p) {
-            Ok(h) if h == s.hash => None,
-            Ok(_) => Some(format!("{} changed", p.display())),
-            Err(e) => Some(format!("{} cannot be read ({e})", p.display())),
-        });
+    let changed =
+        meta.sources
+            .par_iter()
+            .zip(inputs)
+            .find_map_first(|(s, p)| match source_hash_file(p) {
+                Ok(h) if h == s.hash => None,
+                Ok(_) => Some(format!("{} changed", p.display())),
+                Err(e) => Some(format!("{} cannot be read ({e})", p.display())),
+            });
     match changed {
         Some(why) => stale(why),
         None => Freshness::UpToDate {
@@ -103,7 +99,12 @@ pub fn touch(path: &Path) -> Result<(), cloudloop_format::Error> {
     let set = |f: std::fs::File| f.set_modified(now);
     std::fs::File::open(path)
         .and_then(set)
-        .or_else(|_| std::fs::File::options().write(true).open(path).and_then(set))
+        .or_else(|_| {
+            std::fs::File::options()
+                .write(true)
+                .open(path)
+                .and_then(set)
+        })
         .map_err(|source| cloudloop_format::Error::Io {
             path: path.to_path_buf(),
             action: "cannot update the modification time of the package",
@@ -258,7 +259,11 @@ struct UpToDateReport<'a> {
 impl Outcome {
     /// The `--json` object: the bake summary (when baked) plus `up_to_date`, `inputs` and, for a
     /// bake `--if-changed` decided on, `reason`.
-    pub fn to_json(&self, output: &Path, inputs: &[PathBuf]) -> serde_json::Result<serde_json::Value> {
+    pub fn to_json(
+        &self,
+        output: &Path,
+        inputs: &[PathBuf],
+    ) -> serde_json::Result<serde_json::Value> {
         match self {
             Outcome::UpToDate {
                 frames,

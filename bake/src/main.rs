@@ -242,7 +242,10 @@ fn run(args: Args) -> anyhow::Result<()> {
     } else if !args.quiet {
         let text = match &outcome {
             Outcome::UpToDate { frames, .. } => {
-                format!("{} is up to date ({frames} frames)\n", args.output.display())
+                format!(
+                    "{} is up to date ({frames} frames)\n",
+                    args.output.display()
+                )
             }
             Outcome::Baked { summary, .. } => summary_text(summary),
         };

@@ -112,7 +112,10 @@ fn up_to_date_exactly_when_inputs_options_and_package_agree() {
     bytes[20] ^= 1;
     std::fs::write(&out, &bytes).unwrap();
     let why = stale(check(&out, &inputs, &opts));
-    assert!(why.starts_with("the existing package does not open ("), "{why}");
+    assert!(
+        why.starts_with("the existing package does not open ("),
+        "{why}"
+    );
 }
 
 #[test]
@@ -132,7 +135,10 @@ fn touch_changes_the_time_not_the_bytes() {
     assert!(now > old + std::time::Duration::from_secs(1_000_000));
     assert_eq!(std::fs::read(&p).unwrap(), b"package");
     let err = touch(&dir.path().join("missing")).unwrap_err().to_string();
-    assert!(err.contains("missing") && err.contains("modification time"), "{err}");
+    assert!(
+        err.contains("missing") && err.contains("modification time"),
+        "{err}"
+    );
 }
 
 #[test]

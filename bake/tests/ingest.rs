@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use cloudloop_bake::ingest::{
-    expand_inputs, source_hash, load_sequence, IngestError, IngestOptions, RawSpec, RawType,
+    expand_inputs, load_sequence, source_hash, IngestError, IngestOptions, RawSpec, RawType,
     Sequence,
 };
 

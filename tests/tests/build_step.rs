@@ -51,15 +51,23 @@ fn write_frames(frames: &Path, n: usize) {
 fn recipe(name: &str) -> String {
     let doc = std::fs::read_to_string(root().join("docs/BUILD.md")).unwrap();
     let marker = format!("<!-- tested: {name} -->\n");
-    let start = doc.find(&marker).unwrap_or_else(|| panic!("no {marker:?} in BUILD.md"));
+    let start = doc
+        .find(&marker)
+        .unwrap_or_else(|| panic!("no {marker:?} in BUILD.md"));
     let rest = &doc[start + marker.len()..];
     let body = &rest[rest.find('\n').unwrap() + 1..];
     let end = body.find("\n```").expect("closing fence");
     let bake = bin("cloudloop-bake");
     body[..=end]
         .replace("?= cloudloop-bake", &format!("?= {}", bake.display()))
-        .replace("bake = cloudloop-bake", &format!("bake = {}", bake.display()))
-        .replace("CLOUDLOOP_BAKE cloudloop-bake", &format!("CLOUDLOOP_BAKE {}", bake.display()))
+        .replace(
+            "bake = cloudloop-bake",
+            &format!("bake = {}", bake.display()),
+        )
+        .replace(
+            "CLOUDLOOP_BAKE cloudloop-bake",
+            &format!("CLOUDLOOP_BAKE {}", bake.display()),
+        )
 }
 
 fn mtime(p: &Path) -> SystemTime {
@@ -148,7 +156,11 @@ impl Rig {
             (_, Some((bytes, time))) => {
                 assert_eq!(after, bytes, "{label}: the package changed");
                 let touched = mtime(&self.package) > time;
-                assert_eq!(touched, expect == Expect::UpToDate && self.touches, "{label}");
+                assert_eq!(
+                    touched,
+                    expect == Expect::UpToDate && self.touches,
+                    "{label}"
+                );
             }
             (_, None) => panic!("{label}: no package"),
         }
@@ -240,7 +252,10 @@ fn make_recipe_rebakes_exactly_when_needed() {
     let rig = make_rig(recipe("make"), Default::default());
     rig.exercise(&edit_interval("Makefile"));
     let dep = std::fs::read_to_string(rig.dir.path().join("cloud.cloudloop.d")).unwrap();
-    assert!(dep.starts_with("cloud.cloudloop: \\\n frames/frame_0000.npy \\\n"), "{dep}");
+    assert!(
+        dep.starts_with("cloud.cloudloop: \\\n frames/frame_0000.npy \\\n"),
+        "{dep}"
+    );
     assert!(dep.contains(" frames\nframes/frame_0000.npy:\n") && dep.ends_with("\nframes:\n"));
 }
 
@@ -338,7 +353,14 @@ fn json(out: &std::process::Output) -> serde_json::Value {
 fn if_changed_reports_up_to_date_in_text_json_and_quietly() {
     let dir = tempdir();
     write_frames(&dir.path().join("frames"), FRAMES);
-    let args = ["frames", "-o", "c.cloudloop", "--interval", "3", "--if-changed"];
+    let args = [
+        "frames",
+        "-o",
+        "c.cloudloop",
+        "--interval",
+        "3",
+        "--if-changed",
+    ];
     let with = |extra: &[&str]| bake_in(dir.path(), &[&args[..], extra].concat());
     let first = json(&with(&["--json"]));
     assert_eq!(first["up_to_date"], false);
@@ -358,7 +380,10 @@ fn if_changed_reports_up_to_date_in_text_json_and_quietly() {
     assert!(quiet.stderr.is_empty());
     // Without --if-changed the JSON says so too.
     let plain = json(&bake_in(dir.path(), &[&args[..5], &["--json"]].concat()));
-    assert_eq!((plain["up_to_date"].clone(), plain.get("reason")), (false.into(), None));
+    assert_eq!(
+        (plain["up_to_date"].clone(), plain.get("reason")),
+        (false.into(), None)
+    );
 
     // A different option, a damaged package, a renamed frame: each bakes, saying why.
     let o = with(&["--sigma", "0.2"]);
@@ -375,7 +400,10 @@ fn if_changed_reports_up_to_date_in_text_json_and_quietly() {
     let frames = dir.path().join("frames");
     std::fs::rename(frame_path(&frames, 0), frames.join("frame_0000b.npy")).unwrap();
     let why = String::from_utf8_lossy(&with(&["--sigma", "0.2"]).stderr).into_owned();
-    assert!(why.contains("frame 0 was frame_0000.npy, is now frames/frame_0000b.npy"), "{why}");
+    assert!(
+        why.contains("frame 0 was frame_0000.npy, is now frames/frame_0000b.npy"),
+        "{why}"
+    );
     // --no-touch means nothing without --if-changed: a usage error.
     let o = bake_in(dir.path(), &["frames", "-o", "c.cloudloop", "--no-touch"]);
     assert_eq!(o.status.code(), Some(2));
@@ -404,11 +432,19 @@ fn depfile_spells_the_target_as_given_escapes_paths_and_lists_glob_folders() {
     let dep = std::fs::read_to_string(dir.path().join("out/c.d")).unwrap();
     let esc = "my\\ $$frames\\ \\#1";
     assert!(
-        dep.starts_with(&format!("./out/../out/c.cloudloop: \\\n {esc}/frame_0000.npy \\\n")),
+        dep.starts_with(&format!(
+            "./out/../out/c.cloudloop: \\\n {esc}/frame_0000.npy \\\n"
+        )),
         "{dep}"
     );
-    assert!(dep.contains(&format!("{esc}/frame_0013.npy \\\n {esc}\n")), "{dep}");
-    assert!(dep.ends_with(&format!("\n{esc}/frame_0013.npy:\n{esc}:\n")), "{dep}");
+    assert!(
+        dep.contains(&format!("{esc}/frame_0013.npy \\\n {esc}\n")),
+        "{dep}"
+    );
+    assert!(
+        dep.ends_with(&format!("\n{esc}/frame_0013.npy:\n{esc}:\n")),
+        "{dep}"
+    );
     assert_eq!(dep.lines().count(), 2 * (FRAMES + 1) + 1);
 }
 
@@ -419,11 +455,22 @@ fn depfile_problems_fail_before_any_work() {
     write_frames(&odd, FRAMES);
     let o = bake_in(
         dir.path(),
-        &["two\nlines", "-o", "c.cloudloop", "--depfile", "c.d", "--interval", "3"],
+        &[
+            "two\nlines",
+            "-o",
+            "c.cloudloop",
+            "--depfile",
+            "c.d",
+            "--interval",
+            "3",
+        ],
     );
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("c.d: cannot list") && err.contains("line break"), "{err}");
+    assert!(
+        err.contains("c.d: cannot list") && err.contains("line break"),
+        "{err}"
+    );
     assert!(!dir.path().join("c.cloudloop").exists() && !dir.path().join("c.d").exists());
 
     write_frames(&dir.path().join("frames"), FRAMES);
@@ -435,11 +482,22 @@ fn depfile_problems_fail_before_any_work() {
     ] {
         let o = bake_in(
             dir.path(),
-            &["frames", "-o", "c.cloudloop", "--depfile", depfile, "--interval", "3"],
+            &[
+                "frames",
+                "-o",
+                "c.cloudloop",
+                "--depfile",
+                depfile,
+                "--interval",
+                "3",
+            ],
         );
         let err = String::from_utf8_lossy(&o.stderr).into_owned();
         assert_eq!(o.status.code(), Some(1), "{err}");
-        assert!(err.contains(&format!("is the same file as {what}")), "{err}");
+        assert!(
+            err.contains(&format!("is the same file as {what}")),
+            "{err}"
+        );
     }
     assert_eq!(std::fs::read(&input).unwrap(), before);
     assert!(!dir.path().join("c.cloudloop").exists());
@@ -447,7 +505,15 @@ fn depfile_problems_fail_before_any_work() {
     // A package written into the input folder loops the build: the bake warns.
     let o = bake_in(
         dir.path(),
-        &["frames", "-o", "frames/c.cloudloop", "--depfile", "c.d", "--interval", "3"],
+        &[
+            "frames",
+            "-o",
+            "frames/c.cloudloop",
+            "--depfile",
+            "c.d",
+            "--interval",
+            "3",
+        ],
     );
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "{err}");
@@ -505,7 +571,11 @@ fn cargo_build_script_recipe_reruns_exactly_when_needed() {
     wait_past(&package);
     touch(&frame_path(&frames, 2));
     assert!(build("a frame touched").0);
-    assert_eq!(std::fs::read(&package).unwrap(), bytes, "touched: not re-baked");
+    assert_eq!(
+        std::fs::read(&package).unwrap(),
+        bytes,
+        "touched: not re-baked"
+    );
     assert!(!build("after the touch").0);
 
     wait_past(&package);

@@ -54,7 +54,14 @@ mod tests {
         assert_eq!(source_hash(b""), "2d06800538d394c2");
         let dir = tempfile::tempdir().unwrap();
         // Sizes around the stream buffer, so pieces split the input at every kind of boundary.
-        for len in [0, 1, 240, STREAM_BUFFER - 1, STREAM_BUFFER, 2 * STREAM_BUFFER + 17] {
+        for len in [
+            0,
+            1,
+            240,
+            STREAM_BUFFER - 1,
+            STREAM_BUFFER,
+            2 * STREAM_BUFFER + 17,
+        ] {
             let bytes: Vec<u8> = (0..len).map(|i| (i * 31 % 251) as u8).collect();
             let p = dir.path().join(format!("f{len}"));
             std::fs::write(&p, &bytes).unwrap();

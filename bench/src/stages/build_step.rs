@@ -29,7 +29,11 @@ impl Ctx {
         let b = child::bake(&self.bins.bake, &self.workload, &out, &args)?;
         r.row(
             "bake (--if-changed, no package yet)",
-            format!("wall {} (bake total {})", secs(b.wall), secs(b.total_seconds)),
+            format!(
+                "wall {} (bake total {})",
+                secs(b.wall),
+                secs(b.total_seconds)
+            ),
         );
         let mut walls = Vec::with_capacity(CHECKS);
         for _ in 0..CHECKS {
@@ -42,12 +46,19 @@ impl Ctx {
                     .args(&args),
             )?;
             if !run.success {
-                bail!("the --if-changed run failed ({}): {}", run.exit, run.stderr.trim());
+                bail!(
+                    "the --if-changed run failed ({}): {}",
+                    run.exit,
+                    run.stderr.trim()
+                );
             }
             let v: serde_json::Value =
                 serde_json::from_str(&run.stdout).context("parsing the --if-changed --json")?;
             if v.get("up_to_date").and_then(|u| u.as_bool()) != Some(true) {
-                bail!("--if-changed re-baked unchanged inputs: {}", run.stderr.trim());
+                bail!(
+                    "--if-changed re-baked unchanged inputs: {}",
+                    run.stderr.trim()
+                );
             }
             walls.push(run.wall);
         }
