@@ -164,7 +164,8 @@ impl BuildStep<'_> {
     }
 
     /// Checks (with `if_changed`), bakes when needed, touches or writes the package, writes the
-    /// depfile. The depfile is rendered first, so a path it cannot spell fails before any work.
+    /// depfile. The depfile is rendered and its path checked first, so a path it cannot spell or
+    /// a place it cannot be written fails before any work.
     /// `say` receives the one-line reason for a bake that `--if-changed` decided on.
     pub fn run(
         &self,
@@ -176,6 +177,8 @@ impl BuildStep<'_> {
         let dep = match self.depfile {
             Some(d) => {
                 depfile::check_distinct(d, self.output, self.inputs)?;
+                // An unusable depfile path (missing folder, a folder, a device) fails now.
+                cloudloop_format::atomic::check_target(d)?;
                 Some((d, depfile::render(d, self.output, &prerequisites)?))
             }
             None => None,

@@ -271,7 +271,10 @@ fn make_stamp_recipe_sees_options_given_on_the_command_line() {
 #[test]
 fn ninja_recipe_rebakes_exactly_when_needed() {
     let dir = tempdir();
-    std::fs::write(dir.path().join("build.ninja"), recipe("ninja")).unwrap();
+    // A step that depends on the package, to see restat = 1 spare it.
+    let downstream =
+        "\nrule copy\n  command = cp $in $out\nbuild copy.cloudloop: copy cloud.cloudloop\n";
+    std::fs::write(dir.path().join("build.ninja"), recipe("ninja") + downstream).unwrap();
     let rig = Rig {
         package: dir.path().join("cloud.cloudloop"),
         dir,
@@ -286,6 +289,20 @@ fn ninja_recipe_rebakes_exactly_when_needed() {
         forgets_deleted: true,
     };
     rig.exercise(&edit_interval("build.ninja"));
+    // A touched frame re-runs the bake, which finds the package up to date and leaves it alone,
+    // and ninja skips the step downstream of it.
+    wait_past(&rig.package);
+    touch(&frame_path(&rig.frames(), 1));
+    let out = (rig.build)(rig.dir.path()).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        text.contains(" is up to date (") && !text.contains("cp cloud.cloudloop"),
+        "{text}"
+    );
+    assert_eq!(
+        std::fs::read(rig.dir.path().join("copy.cloudloop")).unwrap(),
+        std::fs::read(&rig.package).unwrap()
+    );
 }
 
 fn cmake_rig(generator: &str) -> Rig {
@@ -500,6 +517,22 @@ fn depfile_problems_fail_before_any_work() {
         );
     }
     assert_eq!(std::fs::read(&input).unwrap(), before);
+    assert!(!dir.path().join("c.cloudloop").exists());
+    let o = bake_in(
+        dir.path(),
+        &[
+            "frames",
+            "-o",
+            "c.cloudloop",
+            "--depfile",
+            "no/such/c.d",
+            "--interval",
+            "3",
+        ],
+    );
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("no/such/c.d"), "{err}");
     assert!(!dir.path().join("c.cloudloop").exists());
 
     // A package written into the input folder loops the build: the bake warns.
