@@ -184,6 +184,12 @@ mod tests {
         assert_eq!(e("a:b"), "a:b");
         assert!(escape(Path::new("a\nb")).is_err());
         assert!(escape(Path::new("a\rb")).is_err());
+        #[cfg(unix)]
+        {
+            use std::os::unix::ffi::OsStrExt;
+            let p = Path::new(std::ffi::OsStr::from_bytes(b"a\xffb.npy"));
+            assert_eq!(escape(p), Err("the path is not valid UTF-8"));
+        }
     }
 
     #[test]
