@@ -16,11 +16,12 @@
 //! mutex and two condition variables (moving a `Box`, no allocation) and gets it back with the
 //! result. Submitting a job to rayon from outside the pool pushes onto the pool's injector queue,
 //! which allocates a new block every 63 jobs; work split from inside a worker goes to the
-//! worker's own deque and does not allocate. `threads == 1` produces everything inline on the
-//! calling thread instead (serial, no pool). `tests/alloc.rs` checks both with a counting
-//! allocator. (zstd's C library allocates its contexts with `malloc`, outside Rust's allocator:
-//! a `Decoder` is created once per chunk slot and reused, so it does not allocate per frame
-//! either.)
+//! worker's own deque and does not allocate. Opening waits until every worker has started (a
+//! new thread allocates when it first runs, which a loaded machine may delay past warm-up).
+//! `threads == 1` produces everything inline on the calling thread instead (serial, no pool).
+//! `tests/alloc.rs` checks both with a counting allocator. (zstd's C library allocates its
+//! contexts with `malloc`, outside Rust's allocator: a `Decoder` is created once per chunk slot
+//! and reused, so it does not allocate per frame either.)
 //!
 //! # Memory
 //!

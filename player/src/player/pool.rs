@@ -92,6 +92,14 @@ impl Pool {
                 action: "cannot start decode threads",
                 source: std::io::Error::other(e.to_string()),
             })?;
+        // Wait until every worker has started and run a job. A new worker allocates when it
+        // first runs (std: a copy of its name for the stack-overflow handler; rayon: the first
+        // block of its FIFO queue; crossbeam-epoch: its registration, at its first steal).
+        // `build` does not wait for that, and on a loaded machine a worker can first be
+        // scheduled hundreds of frames later, inside the steady state (`tests/alloc.rs` then
+        // counted 1 to 3 allocations). Must come before `serve` is spawned: the worker running
+        // `serve` never takes another job, so a later broadcast would never finish.
+        pool.broadcast(|_| ());
         let shared = Arc::new(Shared {
             slot: Mutex::new(Slot {
                 state: State::Idle,
