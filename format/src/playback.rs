@@ -125,6 +125,54 @@ pub fn leap_weight(k: u32, m: u32) -> f32 {
     k as f32 / m as f32
 }
 
+/// Window weights `c_k = (m-k)/m`, `k = 0..m-1`, of the window cost ([`leap_window_cost`]):
+/// `c_k = 1 - w_k` ([`leap_weight`]) is the weight of the incoming frame `V_{j-k}` in output frame
+/// `l-k` of the crossfade of eq. 2. The bake records them in the metadata
+/// (`transition.window_weights`).
+pub fn window_weights(m: usize) -> Vec<f64> {
+    (0..m).map(|k| (m - k) as f64 / m as f64).collect()
+}
+
+/// Window cost of the leap `i -> j` (Schödl §3.2 adapted to the crossfade of eq. 2):
+/// `D'_ij = Σ_{k=0}^{m-1} c_k D_{i-k, j-k}`, with `c` = [`window_weights`] (`m = c.len()`).
+///
+/// Output frame `l-k` of the crossfade shows `w_k V_{i-k} + (1-w_k) V_{j-k}` where the
+/// unmodified stream would show `V_{i-k}`, so each frame pair is weighted by the share
+/// `1-w_k = c_k` of the incoming run. `d` is the `n×n` row-major distance matrix (eq. 1).
+/// Defined for `i, j >= m-1` (every leap of a legal choice); `NaN` otherwise or when an index is
+/// past the matrix. [`window_cost_row`] computes a whole row the same way, faster.
+pub fn leap_window_cost(d: &[f64], n: usize, c: &[f64], i: usize, j: usize) -> f64 {
+    let m = c.len();
+    if m == 0 || i + 1 < m || j + 1 < m || i >= n || j >= n || d.len() < n * n {
+        return f64::NAN;
+    }
+    c.iter()
+        .enumerate()
+        .map(|(k, &ck)| ck * d[(i - k) * n + (j - k)])
+        .sum()
+}
+
+/// Row `i` of the window cost matrix: `out[j] = `[`leap_window_cost`]`(d, n, c, i, j)` for every
+/// `j`, computed as `m` contiguous runs of rows of `d` (cache-friendly; the bake runs it on every
+/// row in parallel). `out` holds `n` values; entries where the cost is undefined are `NaN`.
+/// Agrees with [`leap_window_cost`] up to the summation order (`c_k` ascending in `k` both ways).
+pub fn window_cost_row(d: &[f64], n: usize, c: &[f64], i: usize, out: &mut [f64]) {
+    let m = c.len();
+    out.fill(f64::NAN);
+    if m == 0 || i + 1 < m || i >= n || out.len() < n || d.len() < n * n {
+        return;
+    }
+    let row = &mut out[m - 1..n];
+    row.fill(0.0);
+    for (k, &ck) in c.iter().enumerate() {
+        // D_{i-k, j-k} for j = m-1..n-1: a contiguous run of row i-k.
+        let src = &d[(i - k) * n + (m - 1 - k)..(i - k) * n + (n - k)];
+        for (o, &s) in row.iter_mut().zip(src) {
+            *o += ck * s;
+        }
+    }
+}
+
 /// The decision node that follows choice `j`: `j + m`.
 #[inline]
 pub fn next_node(j: usize, m: usize) -> usize {
@@ -506,6 +554,39 @@ mod tests {
                 prop_assert!(es.iter().all(|&w| comp[w] <= comp[u]));
             }
         }
+    }
+
+    #[test]
+    fn window_cost_row_matches_the_definition() {
+        let n = 9;
+        let d: Vec<f64> = (0..n * n)
+            .map(|k| ((k / n) as f64 - (k % n) as f64).powi(2) + (k % 5) as f64)
+            .collect();
+        assert_eq!(window_weights(4), vec![1.0, 0.75, 0.5, 0.25]);
+        for m in 1..4 {
+            let c = window_weights(m);
+            let mut row = vec![0.0; n];
+            for i in 0..n {
+                window_cost_row(&d, n, &c, i, &mut row);
+                for (j, &x) in row.iter().enumerate() {
+                    let want = leap_window_cost(&d, n, &c, i, j);
+                    assert!(
+                        want.is_nan() == x.is_nan() && (want.is_nan() || (want - x).abs() < 1e-12),
+                        "{m} {i} {j}"
+                    );
+                    if i + 1 >= m && j + 1 >= m {
+                        let direct: f64 = (0..m)
+                            .map(|k| (m - k) as f64 / m as f64 * d[(i - k) * n + j - k])
+                            .sum();
+                        assert!((direct - x).abs() < 1e-12);
+                    } else {
+                        assert!(x.is_nan());
+                    }
+                }
+            }
+        }
+        assert!(leap_window_cost(&d, n, &[], 3, 3).is_nan());
+        assert!(leap_window_cost(&d, n, &[1.0], 9, 3).is_nan());
     }
 
     /// m = 1: node 2 -> (no leap) 3; node 3 -> leap to 1 (node 2) w.p. p, no leap (node 4)

@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use crate::loops::LoopError;
 use crate::schedule::ScheduleError;
 
 /// Any failure of the player.
@@ -18,6 +19,13 @@ pub enum PlayerError {
         path: PathBuf,
         #[source]
         source: ScheduleError,
+    },
+    /// No seamless loop could be found ([`crate::find_loop`]).
+    #[error("{}: {source}", path.display())]
+    Loop {
+        path: PathBuf,
+        #[source]
+        source: LoopError,
     },
     /// The operating system refused a resource (threads, a zstd context).
     #[error("{}: {action}: {source}", path.display())]

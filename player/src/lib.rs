@@ -12,6 +12,9 @@
 //!   parallel chunk decode into reusable buffers for zstd, crossfades blended in place
 //!   ([`blend`]: eq. 2 for density, eq. 6 read linearly or eq. 5 exactly for attenuation). No
 //!   allocation per frame in steady state.
+//! * [`find_loop`] — a seamless loop of a requested length: the cheapest closed walk through
+//!   the decision graph (worst leap first, then the total), played forever by
+//!   [`Loop::schedule`] and [`Player::with_schedule`] ([`loops`]).
 //! * [`Prefetcher`] — the player on its own thread, frames handed over through a bounded channel
 //!   with buffer recycling.
 //!
@@ -30,6 +33,7 @@
 
 pub mod blend;
 pub mod error;
+pub mod loops;
 pub mod player;
 pub mod prefetch;
 pub mod schedule;
@@ -37,6 +41,7 @@ pub mod schedule;
 pub use blend::BlendMode;
 pub use cloudloop_format::{ChannelInfo, Package, ReadMode};
 pub use error::PlayerError;
+pub use loops::{find_loop, find_loop_in, Loop, LoopError, LoopLeap, LoopReport};
 pub use player::{FrameView, Player, PlayerOptions, PlayerStats};
 pub use prefetch::{OwnedFrame, Prefetcher};
 pub use schedule::{Decision, FrameSpec, Schedule, ScheduleError};

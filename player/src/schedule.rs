@@ -77,6 +77,17 @@ pub enum ScheduleError {
     Table(#[from] TableError),
     #[error("start frame {start} is outside 0..{frames}")]
     StartOutOfRange { start: u32, frames: u32 },
+    /// A schedule built for another frame count or interval than the package's.
+    #[error(
+        "the schedule is for {frames} frames with interval {interval}, the package has \
+         {package_frames} frames with interval {package_interval}"
+    )]
+    Mismatch {
+        frames: u32,
+        interval: u32,
+        package_frames: u32,
+        package_interval: u32,
+    },
 }
 
 /// The endless output schedule: an infinite [`Iterator`] of [`FrameSpec`]s.
@@ -106,6 +117,11 @@ pub struct Schedule {
     seg_src: u32,
     pending: Decision,
     first: Decision,
+    /// A scripted schedule ([`Schedule::looped`]): the choices of the loop's decisions, in
+    /// order, replayed cyclically instead of drawing; empty for the random walk.
+    script: Vec<u32>,
+    /// Index in `script` of the next choice.
+    script_pos: usize,
 }
 
 impl Schedule {
@@ -196,6 +212,8 @@ impl Schedule {
                 node: 0,
                 choice: 0,
             },
+            script: Vec::new(),
+            script_pos: 0,
         };
         let choice = s.draw(d);
         s.pending = Decision {
@@ -207,8 +225,63 @@ impl Schedule {
         Ok(s)
     }
 
-    /// One uniform draw and the row's choice (see the module docs: a stable contract).
+    /// The schedule that plays a closed walk of `decisions` (`(node, choice)` pairs, each
+    /// choice legal at its node and `choice + m` the next decision's node, the last one leading
+    /// back to the first) forever: output frame `t·m` shows the landing `V_choice` of decision
+    /// `t mod K`, and the crossfade before each leap follows the playback contract, across the
+    /// wrap too. Built by [`crate::Loop::schedule`], which guarantees that shape; `None` when
+    /// `decisions` is empty, `m == 0`, or a pair breaks the shape.
+    pub(crate) fn looped(frames: u32, interval: u32, decisions: &[(u32, u32)]) -> Option<Schedule> {
+        let (n, m) = (frames, interval);
+        let k = decisions.len();
+        let closed = (0..k).all(|t| {
+            let (v, c) = decisions[t];
+            playback::is_legal_choice(v as usize, c as usize, n as usize, m as usize)
+                && decisions[(t + 1) % k].0 == c + m
+        });
+        if k == 0 || m == 0 || !closed {
+            return None;
+        }
+        let (node, choice) = decisions[0];
+        let first = Decision {
+            frame: 0,
+            node,
+            choice,
+        };
+        Some(Schedule {
+            n,
+            m,
+            seed: 0,
+            requested_start: choice,
+            start: choice,
+            adjusted: false,
+            offsets: Vec::new(),
+            targets: Vec::new(),
+            cumulative: Vec::new(),
+            rng: ChaCha8Rng::from_seed([0; 32]),
+            frame: 0,
+            seg_frame: 0,
+            seg_src: choice,
+            pending: first,
+            first,
+            script: decisions.iter().map(|d| d.1).collect(),
+            script_pos: 1 % k,
+        })
+    }
+
+    /// The loop length in output frames of a [`Schedule::looped`] schedule (it repeats with this
+    /// period); `None` for the random walk.
+    pub fn loop_length(&self) -> Option<u64> {
+        (!self.script.is_empty()).then(|| self.script.len() as u64 * self.m as u64)
+    }
+
+    /// One uniform draw and the row's choice (see the module docs: a stable contract). A
+    /// looped schedule takes its next scripted choice instead (no draw).
     fn draw(&mut self, node: u32) -> u32 {
+        if let Some(&c) = self.script.get(self.script_pos) {
+            self.script_pos = (self.script_pos + 1) % self.script.len();
+            return c;
+        }
         let lo = self.offsets[node as usize] as usize;
         let hi = self.offsets[node as usize + 1] as usize;
         let u = (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);

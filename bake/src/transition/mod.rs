@@ -30,9 +30,10 @@ mod window;
 use cloudloop_format::playback::{self, legal_choices, next_node};
 use cloudloop_format::{TransitionParams, TransitionTable};
 
+pub use cloudloop_format::playback::window_weights;
 pub use future_cost::{future_cost, FutureCost, MAX_POLICY_ITERATIONS};
 use window::option_cost;
-pub use window::{mean_leap_cost, window_cost, window_weights};
+pub use window::{mean_leap_cost, window_cost};
 
 /// Options of [`build_transitions`].
 #[derive(Debug, Clone, PartialEq)]

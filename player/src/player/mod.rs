@@ -46,7 +46,7 @@ use cloudloop_format::{ChannelInfo, OpenOptions, Package, ReadMode};
 
 use crate::blend::{self, BlendMode};
 use crate::error::PlayerError;
-use crate::schedule::{FrameSpec, Schedule};
+use crate::schedule::{FrameSpec, Schedule, ScheduleError};
 use pool::{Engine, Pool};
 use produce::{Place, Work};
 
@@ -208,6 +208,30 @@ impl Player {
                 source,
             }
         })?;
+        Player::with_schedule(pkg, schedule, opts)
+    }
+
+    /// Play `schedule` on `pkg` instead of the package's seeded walk: e.g. a seamless loop
+    /// ([`crate::Loop::schedule`], found in this package by [`crate::find_loop`]);
+    /// `opts.seed` and `opts.start` are then unused. The schedule must be for this package's
+    /// frame count and interval.
+    pub fn with_schedule(
+        pkg: Arc<Package>,
+        schedule: Schedule,
+        opts: PlayerOptions,
+    ) -> Result<Player, PlayerError> {
+        let (n, m) = (pkg.meta().frames, pkg.meta().interval);
+        if schedule.frames() != n || schedule.interval() != m {
+            return Err(PlayerError::Schedule {
+                path: pkg.path().to_path_buf(),
+                source: ScheduleError::Mismatch {
+                    frames: schedule.frames(),
+                    interval: schedule.interval(),
+                    package_frames: n,
+                    package_interval: m,
+                },
+            });
+        }
         let meta = pkg.meta();
         let channels = [meta.channels[0], meta.channels[1]];
         let dims = pkg.dims();
