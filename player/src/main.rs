@@ -1,4 +1,4 @@
-//! `cloudloop-play`: stream, inspect, verify, export and render `.cloudloop` packages.
+//! `cloudloop-play`: stream, loop, inspect, verify, export and render `.cloudloop` packages.
 //!
 //! Thin: argument parsing and file output live in `cli/`, the work in the library.
 //! Errors print `cloudloop-play: error: <message>` and exit 1; usage errors exit 2 (clap); a
@@ -31,6 +31,8 @@ enum Command {
     Verify(cli::inspect::VerifyArgs),
     /// Export distances, transitions, a frame channel, or a distance heatmap.
     Export(cli::export::ExportArgs),
+    /// A seamless loop of a requested length (a multiple of the leap interval m).
+    Loop(cli::loops::LoopArgs),
     /// Render the endless sequence with the preview renderer (PNG frames, optional GIF).
     Render(cli::render::RenderArgs),
 }
@@ -86,6 +88,7 @@ fn main() -> ExitCode {
         Command::Verify(a) => &a.package,
         Command::Export(a) => &a.package,
         Command::Render(a) => &a.package,
+        Command::Loop(a) => &a.package,
     });
     cloudloop_cli::main("cloudloop-play", || match args.command {
         Command::Stream(a) => cli::stream::run(&a),
@@ -93,5 +96,6 @@ fn main() -> ExitCode {
         Command::Verify(a) => cli::inspect::verify(&a),
         Command::Export(a) => cli::export::run(&a),
         Command::Render(a) => cli::render::run(&a),
+        Command::Loop(a) => cli::loops::run(&a),
     })
 }

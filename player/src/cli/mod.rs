@@ -1,6 +1,8 @@
 //! Subcommands of `cloudloop-play`.
 
 pub mod export;
+pub mod frames;
 pub mod inspect;
+pub mod loops;
 pub mod render;
 pub mod stream;

@@ -6,9 +6,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use cloudloop_cli::npy::{write_npy, zyx};
-use cloudloop_cli::{write_file, OutputFile};
-use cloudloop_player::{BlendMode, FrameView, Player, PlayerOptions};
+use cloudloop_player::{BlendMode, Player, PlayerOptions};
+
+use super::frames::{FrameSink, OutFormat};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BlendArg {
@@ -25,14 +25,6 @@ impl From<BlendArg> for BlendMode {
             BlendArg::Exact => BlendMode::Exact,
         }
     }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum OutFormat {
-    /// float32 .npy, dequantized, shape (nz, ny, nx).
-    Npy,
-    /// The quantized bytes as stored (little-endian u16 for 16-bit channels).
-    Raw,
 }
 
 #[derive(Debug, clap::Args)]
@@ -71,49 +63,6 @@ pub struct StreamArgs {
     pub no_crc: bool,
 }
 
-struct Outputs {
-    trace: Option<OutputFile>,
-    dir: Option<(PathBuf, OutFormat)>,
-    f32buf: Vec<f32>,
-}
-
-impl Outputs {
-    fn write(&mut self, f: &FrameView<'_>) -> Result<()> {
-        if let Some(w) = &mut self.trace {
-            let written = serde_json::to_writer(&mut *w, &f.spec)
-                .map_err(std::io::Error::from)
-                .and_then(|()| w.write_all(b"\n"));
-            written.with_context(|| format!("cannot write {}", w.path().display()))?;
-        }
-        if let Some((dir, format)) = &self.dir {
-            let l = f.spec.frame;
-            match format {
-                OutFormat::Npy => {
-                    let shape = zyx(f.dims);
-                    self.f32buf.resize(f.voxels(), 0.0);
-                    f.density_f32(&mut self.f32buf)?;
-                    write_npy(
-                        dir.join(format!("density_{l:06}.npy")),
-                        &shape,
-                        &self.f32buf,
-                    )?;
-                    f.attenuation_f32(&mut self.f32buf)?;
-                    write_npy(
-                        dir.join(format!("attenuation_{l:06}.npy")),
-                        &shape,
-                        &self.f32buf,
-                    )?;
-                }
-                OutFormat::Raw => {
-                    write_file(dir.join(format!("density_{l:06}.raw")), f.density)?;
-                    write_file(dir.join(format!("attenuation_{l:06}.raw")), f.attenuation)?;
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
 pub fn run(a: &StreamArgs) -> Result<ExitCode> {
     let opts = PlayerOptions {
         seed: a.seed,
@@ -133,15 +82,7 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
             s.start()
         );
     }
-    let trace = a.trace.as_ref().map(OutputFile::create).transpose()?;
-    if let Some(dir) = &a.out {
-        cloudloop_cli::create_dir_all(dir)?;
-    }
-    let mut out = Outputs {
-        trace,
-        dir: a.out.clone().map(|d| (d, a.format)),
-        f32buf: Vec::new(),
-    };
+    let mut out = FrameSink::new(a.trace.as_deref(), a.out.as_deref(), a.format)?;
     let stdout = std::io::stdout();
     let mut so = stdout.lock();
     let t0 = Instant::now();
@@ -173,9 +114,7 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
             _ => {}
         }
     }
-    if let Some(w) = out.trace.take() {
-        w.commit()?;
-    }
+    out.finish()?;
     let secs = t0.elapsed().as_secs_f64();
     eprintln!(
         "cloudloop-play: {frames} frames in {secs:.3} s ({:.1} fps), {crossfades} crossfades{}",
