@@ -158,6 +158,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     }
     ctx.player(&mut r)?;
     ctx.blend(&mut r)?;
+    ctx.loops(&mut r)?;
     ctx.render(&mut r, samples.as_deref())?;
     ctx.scaling(&mut r)?;
 

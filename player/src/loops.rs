@@ -51,6 +51,10 @@ use crate::schedule::{FrameSpec, Schedule};
 /// Largest `K_max · N` (predecessor entries, 4 bytes each) a loop search accepts: 1 GiB.
 pub const MAX_SEARCH_CELLS: u64 = 1 << 28;
 
+/// Most component nodes a loop search accepts: its two `N × N` start bitsets (N²/8 bytes each)
+/// then take 256 MiB.
+pub const MAX_NODES: u64 = 1 << 15;
+
 /// One leap of a loop.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LoopLeap {
@@ -258,6 +262,12 @@ pub fn find_loop_in(
     }
     let g = Graph::new(table, d, n as usize, m as usize, c)?;
     let nodes = g.nodes.len() as u64;
+    if nodes > MAX_NODES {
+        return Err(request(format!(
+            "{nodes} component nodes: the search's start bitsets (N²/4 bytes) allow at most \
+             {MAX_NODES}"
+        )));
+    }
     let search = kmax.max(kmin).saturating_add(nodes);
     if search.saturating_mul(nodes) > MAX_SEARCH_CELLS {
         return Err(request(format!(
@@ -502,7 +512,7 @@ impl Graph {
         tau: f64,
         kmax: usize,
         sc: &'s mut Scratch,
-        mut path: Option<&mut Vec<usize>>,
+        path: Option<&mut Vec<usize>>,
     ) -> &'s [f64] {
         let nn = self.nodes.len();
         sc.cur.fill(f64::INFINITY);
@@ -536,7 +546,7 @@ impl Graph {
             std::mem::swap(&mut sc.cur, &mut sc.next);
             sc.sums[t] = sc.cur[s];
         }
-        if let Some(path) = path.as_deref_mut() {
+        if let Some(path) = path {
             path.clear();
             let mut h = s;
             for t in (1..=kmax).rev() {

@@ -69,8 +69,7 @@ fn brute(t: &TransitionTable, d: &[f64], n: usize, m: usize, k: usize) -> Option
     let mut best: Option<(f64, f64)> = None;
     fn walk(
         t: &TransitionTable,
-        m: usize,
-        start: usize,
+        (m, start): (usize, usize),
         v: usize,
         left: usize,
         acc: (f64, f64),
@@ -89,11 +88,11 @@ fn brute(t: &TransitionTable, d: &[f64], n: usize, m: usize, k: usize) -> Option
         for &j in &t.rows[v].targets {
             let x = cost(v, j as usize);
             let next = (acc.0.max(x), acc.1 + x);
-            walk(t, m, start, j as usize + m, left - 1, next, cost, best);
+            walk(t, (m, start), j as usize + m, left - 1, next, cost, best);
         }
     }
     for s in (0..n).filter(|&s| t.in_component[s]) {
-        walk(t, m, s, s, k, (0.0, 0.0), &cost, &mut best);
+        walk(t, (m, s), s, k, (0.0, 0.0), &cost, &mut best);
     }
     best
 }
@@ -115,7 +114,7 @@ fn check_trace(t: &TransitionTable, lp: &Loop, n: u32, m: u32) {
     }
     let k = lp.decisions().len();
     let mut real = 0;
-    for l in 0..2 * len {
+    for (l, &s) in specs.iter().enumerate() {
         let tt = l / m as usize;
         let r = (l % m as usize) as u32;
         let (node, choice) = lp.decisions()[tt % k];
@@ -133,7 +132,6 @@ fn check_trace(t: &TransitionTable, lp: &Loop, n: u32, m: u32) {
             "decision {} does not follow {tt}",
             tt + 1
         );
-        let s = specs[l];
         if r == 0 {
             assert_eq!((s.a, s.b, s.w), (choice, None, 1.0), "landing at {l}");
         } else if next_choice != next_node {
