@@ -1,6 +1,6 @@
 //! Seamless loops (`cloudloop_player::find_loop`) against the peer's loop, a SideFX-Labs-style
 //! half-offset crossfade of the same frames, at L = n (the only length the peer can make), on the
-//! shipped steady sample and on the synthetic sequence; and the loop search at n = L = 2000.
+//! shipped steady sample and on a synthetic sequence (120 frames of `cloudloop_synth`); and the loop search at n = L = 2000.
 //!
 //! Figures, each over the whole loop including the wrap (step `L-1 -> 0`), on the dequantized
 //! density of the package's frames `V_i`:
@@ -20,7 +20,7 @@ use cloudloop_format::{playback, Decoder, Package};
 use cloudloop_player::{blend, find_loop, find_loop_in, Player, PlayerOptions};
 use rayon::prelude::*;
 
-use crate::child;
+use crate::{child, synthetic};
 use crate::report::{secs, Report};
 
 use super::Ctx;
@@ -51,22 +51,32 @@ impl Ctx {
         } else {
             r.row("samples/mantaflow-steady", "skipped: samples/ not found");
         }
-        // The synthetic workload's first n frames, n the largest multiple of 2m it holds (n/2
-        // for the peer) at which a loop of exactly n frames exists (the emitter's 20-frame
-        // period makes some lengths impossible: then the next smaller multiple).
+        // A synthetic sequence of 120 frames (6 emitter periods): the 64^3 one the scaling
+        // sweep uses when it exists (--full), else simulated here at 32^3. Its first n frames,
+        // n the largest multiple of 2m (n/2 for the peer) at which a loop of exactly n frames
+        // exists (the kept leaps may make some lengths impossible: then the next smaller).
         let m = 5usize;
-        let mut n = self.workload.len() / (2 * m) * (2 * m);
+        let want = 120usize;
+        let (side, seq) = match self.seqs.iter().find(|(_, p)| p.len() >= want) {
+            Some((side, p)) => (*side, p.clone()),
+            None => {
+                let side = 32;
+                let dir = self.tmp.join(format!("seq-loop-{side}"));
+                (side, synthetic::write_sequence(&dir, side, want, 0)?.0)
+            }
+        };
+        let mut n = want / (2 * m) * (2 * m);
         while n >= 4 * m {
             let pkg = self.tmp.join(format!("loop-synthetic-{n}.cloudloop"));
             child::bake(
                 &self.bins.bake,
-                &self.workload[..n],
+                &seq[..n],
                 &pkg,
-                &child::raw_args(self.dims()),
+                &child::raw_args([side; 3]),
             )?;
             match find_loop(&Package::open(&pkg)?, n as u64, 0) {
                 Ok(_) => {
-                    let label = format!("synthetic ({n} frames x {}^3)", self.cfg.side);
+                    let label = format!("synthetic ({n} frames x {side}^3)");
                     compare(r, &label, &pkg)?;
                     break;
                 }
