@@ -20,8 +20,8 @@ use cloudloop_format::{playback, Decoder, Package};
 use cloudloop_player::{blend, find_loop, find_loop_in, Player, PlayerOptions};
 use rayon::prelude::*;
 
-use crate::{child, synthetic};
 use crate::report::{secs, Report};
+use crate::{child, synthetic};
 
 use super::Ctx;
 
