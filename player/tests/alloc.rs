@@ -1,6 +1,6 @@
 //! Steady-state playback allocates nothing: a counting global allocator around warm-up and a
 //! measured run, for inline and pool engines, raw and zstd packages, 8- and 16-bit channels,
-//! both blend modes, and the prefetcher.
+//! both blend modes, a seamless loop (scripted schedule), and the prefetcher.
 //!
 //! One test function only: the counter is process-wide, so nothing else may run meanwhile.
 
@@ -10,7 +10,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use cloudloop_format::Codec;
-use cloudloop_player::{BlendMode, Player, PlayerOptions, Prefetcher};
+use cloudloop_player::{find_loop, BlendMode, Player, PlayerOptions, Prefetcher};
 use common::Opts;
 
 struct Counting;
@@ -108,6 +108,20 @@ fn steady_state_allocates_nothing() {
                 assert_eq!(n, 0, "{}", report.last().unwrap());
             }
         }
+    }
+    // A seamless loop played forever (a scripted schedule) allocates nothing either.
+    let path = dir.path().join("8Zstd.cloudloop");
+    let pkg = std::sync::Arc::new(cloudloop_format::Package::open(&path).unwrap());
+    let lp = find_loop(&pkg, 24, 0).unwrap();
+    for threads in [1, 2] {
+        let opts = PlayerOptions {
+            threads,
+            ..PlayerOptions::default()
+        };
+        let mut p = Player::with_schedule(pkg.clone(), lp.schedule(), opts).unwrap();
+        let (n, fades) = measure(&mut p);
+        assert!(fades > 50, "loop: only {fades} crossfades measured");
+        assert_eq!(n, 0, "loop, threads {threads}: {n} allocations");
     }
     // Prefetcher: consumer receives and recycles.
     let path = dir.path().join("8Zstd.cloudloop");
