@@ -349,7 +349,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let quiet = args.quiet;
     let outcome = step.run(&opts, &obs, &|m| {
         if !quiet {
-            eprintln!("cloudloop-bake: {m}");
+            note!("cloudloop-bake: {m}");
         }
     })?;
     if args.json {

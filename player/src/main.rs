@@ -1,4 +1,4 @@
-//! `cloudloop-play`: stream, inspect, verify, export and render `.cloudloop` packages.
+//! `cloudloop-play`: stream, loop, inspect, verify, export and render `.cloudloop` packages.
 //!
 //! Thin: argument parsing and file output live in `cli/`, the work in the library.
 //! Errors print `cloudloop-play: error: <message>` and exit 1; usage errors exit 2 (clap); a
@@ -35,6 +35,8 @@ enum Command {
     Verify(cli::inspect::VerifyArgs),
     /// Export distances, transitions, a frame channel, or a distance heatmap.
     Export(cli::export::ExportArgs),
+    /// A seamless loop of a requested length (a multiple of the leap interval m).
+    Loop(cli::loops::LoopArgs),
     /// Render the endless sequence with the preview renderer (PNG frames, optional GIF).
     Render(cli::render::RenderArgs),
 }
@@ -89,6 +91,7 @@ fn main() -> ExitCode {
         Command::Verify(a) => a.package.clone(),
         Command::Export(a) => a.package.clone(),
         Command::Render(a) => a.package.clone(),
+        Command::Loop(a) => a.package.clone(),
     };
     #[cfg(unix)]
     sigbus::install(&package);
@@ -100,6 +103,7 @@ fn main() -> ExitCode {
             Command::Verify(a) => cli::inspect::verify(&a),
             Command::Export(a) => cli::export::run(&a),
             Command::Render(a) => cli::render::run(&a),
+            Command::Loop(a) => cli::loops::run(&a),
         }
     })
 }

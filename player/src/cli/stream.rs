@@ -10,10 +10,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use cloudloop_cli::npy::{write_npy, zyx};
-use cloudloop_cli::paths::{check_outputs, is_numbered, prepare_frame_dir, reject_dash};
-use cloudloop_cli::{note, write_file, OutputFile, Usage};
-use cloudloop_player::{BlendMode, FrameView, Player, PlayerOptions};
+use cloudloop_cli::{note, Usage};
+use cloudloop_player::{BlendMode, Player, PlayerOptions};
+
+use super::frames::{FrameSink, OutFormat};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BlendArg {
@@ -30,14 +30,6 @@ impl From<BlendArg> for BlendMode {
             BlendArg::Exact => BlendMode::Exact,
         }
     }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum OutFormat {
-    /// float32 .npy, dequantized, shape (nz, ny, nx).
-    Npy,
-    /// The quantized bytes as stored (little-endian u16 for 16-bit channels).
-    Raw,
 }
 
 #[derive(Debug, clap::Args)]
@@ -81,71 +73,23 @@ pub struct StreamArgs {
     pub no_crc: bool,
 }
 
-struct Outputs {
-    trace: Option<OutputFile>,
-    dir: Option<(PathBuf, OutFormat)>,
-    f32buf: Vec<f32>,
-}
-
-impl Outputs {
-    fn write(&mut self, f: &FrameView<'_>) -> Result<()> {
-        if let Some(w) = &mut self.trace {
-            let written = serde_json::to_writer(&mut *w, &f.spec)
-                .map_err(std::io::Error::from)
-                .and_then(|()| w.write_all(b"\n"));
-            written.with_context(|| format!("cannot write {}", w.path().display()))?;
-        }
-        if let Some((dir, format)) = &self.dir {
-            let l = f.spec.frame;
-            match format {
-                OutFormat::Npy => {
-                    let shape = zyx(f.dims);
-                    self.f32buf.resize(f.voxels(), 0.0);
-                    f.density_f32(&mut self.f32buf)?;
-                    write_npy(
-                        dir.join(format!("density_{l:06}.npy")),
-                        &shape,
-                        &self.f32buf,
-                    )?;
-                    f.attenuation_f32(&mut self.f32buf)?;
-                    write_npy(
-                        dir.join(format!("attenuation_{l:06}.npy")),
-                        &shape,
-                        &self.f32buf,
-                    )?;
-                }
-                OutFormat::Raw => {
-                    write_file(dir.join(format!("density_{l:06}.raw")), f.density)?;
-                    write_file(dir.join(format!("attenuation_{l:06}.raw")), f.attenuation)?;
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
 /// The most worker threads `--threads` may ask for (decoding is memory-bound well before that;
 /// more only costs memory and scheduling).
 pub const MAX_THREADS: usize = 256;
 
-/// Whether `name` is one of the frame files `--out` writes.
-fn is_frame_file(name: &str) -> bool {
-    let ext = ["npy", "raw"];
-    is_numbered(name, "density_", &ext) || is_numbered(name, "attenuation_", &ext)
-}
-
-pub fn run(a: &StreamArgs) -> Result<ExitCode> {
-    if a.threads > MAX_THREADS {
+/// Refuse a `--threads` beyond [`MAX_THREADS`] (a usage error).
+pub fn check_threads(threads: usize) -> Result<()> {
+    if threads > MAX_THREADS {
         return Err(Usage(format!(
-            "--threads {}: at most {MAX_THREADS} (0 = one per core)",
-            a.threads
+            "--threads {threads}: at most {MAX_THREADS} (0 = one per core)"
         ))
         .into());
     }
-    if let Some(t) = &a.trace {
-        reject_dash("--trace", t)?;
-        check_outputs(&[("the package", &a.package)], &[("--trace", t)])?;
-    }
+    Ok(())
+}
+
+pub fn run(a: &StreamArgs) -> Result<ExitCode> {
+    check_threads(a.threads)?;
     let opts = PlayerOptions {
         seed: a.seed,
         start: a.start,
@@ -164,17 +108,13 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
             s.start()
         );
     }
-    if let Some(dir) = &a.out {
-        let mut others: Vec<&std::path::Path> = vec![&a.package];
-        others.extend(a.trace.as_deref());
-        prepare_frame_dir("--out", dir, is_frame_file, a.force, &others)?;
-    }
-    let trace = a.trace.as_ref().map(OutputFile::create).transpose()?;
-    let mut out = Outputs {
-        trace,
-        dir: a.out.clone().map(|d| (d, a.format)),
-        f32buf: Vec::new(),
-    };
+    let mut out = FrameSink::new(
+        &a.package,
+        a.trace.as_deref(),
+        a.out.as_deref(),
+        a.format,
+        a.force,
+    )?;
     let stdout = std::io::stdout();
     let mut so = stdout.lock();
     let t0 = Instant::now();
@@ -206,9 +146,7 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
             _ => {}
         }
     }
-    if let Some(w) = out.trace.take() {
-        w.commit()?;
-    }
+    out.finish()?;
     let secs = t0.elapsed().as_secs_f64();
     note!(
         "cloudloop-play: {frames} frames in {secs:.3} s ({:.1} fps), {crossfades} crossfades{}",
