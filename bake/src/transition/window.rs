@@ -42,7 +42,10 @@ pub fn window_cost(d: &[f64], n: usize, m: usize) -> Result<Vec<f64>, Transition
 /// ([`playback::legal_choices`]): `sigma = sigma_factor * mean`. 0 when no leap
 /// has a nonzero cost. Needs `n >= 2m+2`.
 pub fn mean_leap_cost(wc: &[f64], n: usize, m: usize) -> f64 {
-    let (sum, count) = (m..n)
+    // Per-row sums in parallel, then one serial sum in row order: rayon's `reduce` combines
+    // along a tree shaped by work stealing, so a parallel float reduction would round
+    // differently from run to run and the package bytes would not be reproducible.
+    let rows: Vec<(f64, usize)> = (m..n)
         .into_par_iter()
         .map(|i| {
             let mut s = 0.0;
@@ -56,7 +59,8 @@ pub fn mean_leap_cost(wc: &[f64], n: usize, m: usize) -> f64 {
             }
             (s, c)
         })
-        .reduce(|| (0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        .collect();
+    let (sum, count) = rows.iter().fold((0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     if count > 0 {
         sum / count as f64
     } else {
