@@ -223,6 +223,7 @@ pub fn bake(
         raw: opts.raw,
         clamp: opts.clamp,
         min_frames: 2 * m + 2,
+        memory_limit: None,
     };
     let seq = ingest::load_sequence(inputs, &iopts)?;
     let mut warnings = seq.warnings.clone();

@@ -739,27 +739,25 @@ fn vdb_root_tiles_background_and_metadata() {
         }
         other => panic!("{other:?}"),
     }
-    // Inactive root tiles are background: ignored. A nonzero background and metadata that
-    // disagrees with the data give warnings; the data wins.
+    // Inactive root tiles are background: ignored. Metadata that disagrees with the data gives
+    // warnings; the data wins.
     let mut g = Grid::float("density");
     g.voxels = vec![([1, 2, 3], 1.0)];
     g.root_tiles = vec![([4096, 0, 0], 1.0, false)];
-    g.background = 0.1;
     g.meta_bbox = Some(([0, 0, 0], [7, 7, 7]));
     g.meta_count = Some(5);
     let p = write_vdb(dir.path(), "meta.vdb", &[g]);
     let seq = one(&p, "density").unwrap();
     assert_eq!(seq.union_box, Some(([1, 2, 3], [1, 2, 3])));
     assert_eq!(seq.frames, vec![vec![1.0]]);
-    assert_eq!(seq.warnings.len(), 3, "{:?}", seq.warnings);
-    assert!(seq.warnings[0].contains("background value 0.1"));
-    assert!(seq.warnings[1].contains("read 1 active voxels, file metadata says 5"));
-    assert!(seq.warnings[2].contains("metadata says [0, 0, 0]..[7, 7, 7]"));
-    assert_eq!(seq.background, 0.1);
+    assert_eq!(seq.warnings.len(), 2, "{:?}", seq.warnings);
+    assert!(seq.warnings[0].contains("read 1 active voxels, file metadata says 5"));
+    assert!(seq.warnings[1].contains("metadata says [0, 0, 0]..[7, 7, 7]"));
+    assert_eq!(seq.background, 0.0);
 }
 
 #[test]
-fn vdb_background_is_recorded_and_checked() {
+fn vdb_nonzero_or_nonfinite_background_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let frame = |name: &str, background: f32| {
         let mut g = Grid::float("density");
@@ -767,19 +765,24 @@ fn vdb_background_is_recorded_and_checked() {
         g.background = background;
         write_vdb(dir.path(), name, &[g])
     };
-    // Frames that disagree: the first frame's value is kept, the others are named in a warning.
-    let (a, b) = (frame("bg_a.vdb", 0.0), frame("bg_b.vdb", 0.25));
-    let seq = load_sequence(&[a.clone(), b.clone()], &IngestOptions::default()).unwrap();
-    assert_eq!(seq.background, 0.0);
-    let w: Vec<_> = seq
-        .warnings
-        .iter()
-        .filter(|w| w.contains("but the first frame"))
-        .collect();
-    assert_eq!(w.len(), 1, "{:?}", seq.warnings);
-    assert!(w[0].contains("bg_b.vdb") && w[0].contains("bg_a.vdb") && w[0].contains("0.25"));
-    let seq = load_sequence(&[b, a], &IngestOptions::default()).unwrap();
-    assert_eq!(seq.background, 0.25);
+    let a = frame("bg_a.vdb", 0.0);
+    assert_eq!(one(&a, "density").unwrap().background, 0.0);
+    // A non-zero background is the density of all space outside the active voxels, which no
+    // bounded box holds: refused, in any frame, naming the file and the value.
+    for bg in [0.25, -0.5, 1e-7] {
+        let b = frame("bg_b.vdb", bg);
+        match load_sequence(&[a.clone(), b.clone()], &IngestOptions::default()) {
+            Err(e @ IngestError::NonZeroBackground { .. }) => {
+                let m = e.to_string();
+                assert!(
+                    m.contains("bg_b.vdb") && m.contains(&format!("background value {bg}")),
+                    "{m}"
+                );
+                assert!(m.contains("re-export the grid with background 0"), "{m}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
     // A non-finite background is a corrupt grid: refused, naming the file.
     let nan = frame("bg_nan.vdb", f32::NAN);
     match one(&nan, "density") {
@@ -792,6 +795,124 @@ fn vdb_background_is_recorded_and_checked() {
         }
         other => panic!("{other:?}"),
     }
+}
+
+/// The committed OpenVDB double-precision fixture (see tests/data/make_double_grid.cpp).
+fn double_fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/double_density.vdb")
+}
+
+#[test]
+fn vdb_double_grid_fixture() {
+    let p = double_fixture();
+    let seq = one(&p, "density").unwrap();
+    // Voxels [-3, 9) x [2, 8) x [5, 9), the 8^3 tile at (16, 0, 0); the inactive root tile at
+    // (8192, 0, 0) (value 7) is ignored.
+    assert_eq!(seq.union_box, Some(([-3, 0, 0], [23, 7, 8])));
+    assert_eq!(seq.dims, [27, 8, 9]);
+    assert_eq!(seq.voxel_size, [0.25; 3]);
+    assert_eq!(seq.translation, [0.5, -1.0, 2.0]);
+    assert_eq!(seq.background, 0.0);
+    assert!(seq.warnings.is_empty(), "{:?}", seq.warnings);
+    let mut active = 0;
+    for z in 0..9 {
+        for y in 0..8 {
+            for x in -3..24 {
+                let (lx, ly, lz) = (x + 3, y - 2, z - 5);
+                let expect = if (0..12).contains(&lx) && (0..6).contains(&ly) && (0..4).contains(&lz)
+                {
+                    // The f64 value converted to f32 (not computed in f32).
+                    (0.001f64 * f64::from(1 + lx + 12 * ly + 72 * lz)) as f32
+                } else if x >= 16 && z < 8 {
+                    0.5
+                } else {
+                    0.0
+                };
+                active += usize::from(expect != 0.0);
+                assert_eq!(at(&seq, 0, [x, y, z]), expect, "voxel {:?}", [x, y, z]);
+            }
+        }
+    }
+    assert_eq!(active, 12 * 6 * 4 + 512);
+}
+
+#[test]
+fn vdb_double_grid_parse_errors_and_f32_range() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(double_fixture()).unwrap();
+    // Every truncation is a clean error naming the file.
+    for cut in (0..bytes.len()).step_by(97) {
+        let p = dir.path().join("cut.vdb");
+        std::fs::write(&p, &bytes[..cut]).unwrap();
+        let e = one(&p, "density").unwrap_err().to_string();
+        assert!(e.contains("cut.vdb"), "{cut}: {e}");
+    }
+    // The inactive root tile's value, 7.0 as f64, patched to 1e300: it is parsed (8 bytes wide)
+    // but inactive, so ignored. Patched as the background, it is beyond the f32 range.
+    let seven = 7.0f64.to_le_bytes();
+    let at7 = bytes.windows(8).position(|w| w == seven).unwrap();
+    let mut big = bytes.clone();
+    big[at7..at7 + 8].copy_from_slice(&1e300f64.to_le_bytes());
+    let p = dir.path().join("big_tile.vdb");
+    std::fs::write(&p, &big).unwrap();
+    assert_eq!(one(&p, "density").unwrap().dims, [27, 8, 9]);
+    // The root header: buffer count 1 (u32), background 0 (f64), 1 tile, 2 children (u32).
+    let mut header = 1u32.to_le_bytes().to_vec();
+    header.extend(0f64.to_le_bytes());
+    header.extend(1u32.to_le_bytes());
+    header.extend(2u32.to_le_bytes());
+    let hb = bytes.windows(header.len()).position(|w| w == header).unwrap();
+    let mut bg = bytes.clone();
+    bg[hb + 4..hb + 12].copy_from_slice(&1e300f64.to_le_bytes());
+    let p = dir.path().join("big_bg.vdb");
+    std::fs::write(&p, &bg).unwrap();
+    let e = one(&p, "density").unwrap_err().to_string();
+    assert!(
+        e.contains("big_bg.vdb") && e.contains("background value 1e300 is beyond the f32 range"),
+        "{e}"
+    );
+    bg[hb + 4..hb + 12].copy_from_slice(&0.5f64.to_le_bytes());
+    std::fs::write(&p, &bg).unwrap();
+    let e = one(&p, "density").unwrap_err().to_string();
+    assert!(e.contains("background value 0.5"), "{e}");
+}
+
+#[test]
+fn vdb_union_box_beyond_memory_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    // 12 frames of one voxel each, the last far away: a 601^3 union box.
+    let mut paths = Vec::new();
+    for i in 0..12 {
+        let mut g = Grid::float("density");
+        let c = if i == 11 { 600 } else { 0 };
+        g.voxels = vec![([c, c, c], 1.0)];
+        paths.push(write_vdb(dir.path(), &format!("f_{i:02}.vdb"), &[g]));
+    }
+    let opts = IngestOptions {
+        memory_limit: Some(1 << 30),
+        ..IngestOptions::default()
+    };
+    match load_sequence(&paths, &opts) {
+        Err(e @ IngestError::UnionTooLarge { .. }) => {
+            let m = e.to_string();
+            assert!(m.contains("[0, 0, 0]..[600, 600, 600]"), "{m}");
+            assert!(m.contains("601x601x601 voxels, 12 frames"), "{m}");
+            assert!(m.contains("f_11.vdb stretches the box most"), "{m}");
+            assert!(m.contains("without it the box is 1 voxels"), "{m}");
+            let needed = 601u64.pow(3)
+                * (12 * 4 + cloudloop_bake::ingest::BAKE_WORKING_BYTES_PER_VOXEL);
+            assert!(m.contains(&format!("needs about {needed} bytes")), "{m}");
+            assert!(m.contains("the memory limit is 1073741824 bytes"), "{m}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // Within the limit the same sequence loads.
+    let opts = IngestOptions {
+        memory_limit: Some(u64::MAX),
+        ..IngestOptions::default()
+    };
+    let small: Vec<PathBuf> = paths[..11].to_vec();
+    assert_eq!(load_sequence(&small, &opts).unwrap().dims, [1, 1, 1]);
 }
 
 #[test]
@@ -839,7 +960,6 @@ fn vdb_transforms_must_agree() {
     let mut c = Grid::float("density");
     c.voxels = vec![([0, 0, 0], 1.0)];
     c.translation = Some([1.0, 0.0, 0.0]);
-    c.background = 0.25;
     let pa = write_vdb(dir.path(), "a.vdb", &[a]);
     let pb = write_vdb(dir.path(), "b.vdb", &[b]);
     let pc = write_vdb(dir.path(), "c.vdb", &[c]);
@@ -860,7 +980,6 @@ fn vdb_transforms_must_agree() {
     assert_eq!(seq.voxel_size, [0.5; 3]);
     assert_eq!(seq.translation, [1.0, 0.0, 0.0]);
     assert_eq!(one(&pa, "density").unwrap().translation, [0.0; 3]);
-    assert_eq!(seq.background, 0.25);
 }
 
 #[test]
@@ -884,8 +1003,8 @@ fn vdb_rs_panics_become_errors() {
     }
     // A non-float grid type is refused before vdb-rs reads it.
     let mut g = Grid::float("density");
-    g.type_name = "Tree_double_5_4_3".to_owned();
-    let p = write_vdb(dir.path(), "double.vdb", &[g]);
+    g.type_name = "Tree_int32_5_4_3".to_owned();
+    let p = write_vdb(dir.path(), "int.vdb", &[g]);
     assert!(matches!(
         one(&p, "density"),
         Err(IngestError::NotFloatGrid { .. })
@@ -964,13 +1083,26 @@ fn npy_c_and_fortran_order_and_dtypes() {
         .iter()
         .flat_map(|&x| half::f16::from_f32(x).to_le_bytes())
         .collect();
-    // C order: arr[z][y][x] has shape (nz, ny, nx) = (2, 3, 4) and the same element order as
-    // our layout. Fortran order: shape (nx, ny, nz) = (4, 3, 2), first axis fastest.
+    // As np.load returns it, arr[z][y][x] has shape (nz, ny, nx) = (2, 3, 4) in either order.
+    // C order stores x fastest (our layout); Fortran order stores the first axis (z) fastest:
+    // these are the bytes of np.save(np.asfortranarray(arr)).
+    let fortran = |item: usize, bytes: &[u8]| -> Vec<u8> {
+        let mut out = Vec::new();
+        for x in 0..4 {
+            for y in 0..3 {
+                for z in 0..2 {
+                    let i = (x + 4 * (y + 3 * z)) * item;
+                    out.extend_from_slice(&bytes[i..i + item]);
+                }
+            }
+        }
+        out
+    };
     let files = [
         ("a_0.npy", npy_bytes("<f4", false, &[2, 3, 4], &le32)),
-        ("a_1.npy", npy_bytes("<f4", true, &[4, 3, 2], &le32)),
+        ("a_1.npy", npy_bytes("<f4", true, &[2, 3, 4], &fortran(4, &le32))),
         ("a_2.npy", npy_bytes(">f4", false, &[2, 3, 4], &be32)),
-        ("a_3.npy", npy_bytes("<f8", true, &[4, 3, 2], &f64s)),
+        ("a_3.npy", npy_bytes("<f8", true, &[2, 3, 4], &fortran(8, &f64s))),
         ("a_4.npy", npy_bytes("<f2", false, &[2, 3, 4], &f16s)),
     ];
     let seq = load_files(dir.path(), &files, &IngestOptions::default()).unwrap();

@@ -159,4 +159,44 @@ pub enum IngestError {
     /// Allocating a dense frame failed.
     #[error("{}: cannot allocate {bytes} bytes for a dense frame", path.display())]
     OutOfMemory { path: PathBuf, bytes: u64 },
+    /// A VDB grid whose background (the value of every inactive voxel, out to infinity) is not
+    /// 0: a density that does not fall to 0 outside the active voxels has no bounded box.
+    #[error(
+        "{}: grid '{grid}' has background value {background}, but a density grid's inactive \
+         voxels must be 0 (a non-zero background fills all space outside the active voxels); \
+         re-export the grid with background 0",
+        path.display()
+    )]
+    NonZeroBackground {
+        path: PathBuf,
+        grid: String,
+        background: f32,
+    },
+    /// The memory-limit environment variable is not a byte count.
+    #[error(
+        "{}={value:?} is not a byte count (digits with an optional K, M, G or T suffix)",
+        super::memory::MEMORY_LIMIT_ENV
+    )]
+    BadMemoryLimit { value: String },
+    /// The dense sequence over the VDB union box would need more memory than there is.
+    #[error(
+        "the union of the frames' active boxes {union_min:?}..{union_max:?} ({}x{}x{} voxels, \
+         {frames} frames) needs about {needed} bytes ({frames} x {} voxels x 4 bytes, plus the \
+         bake's working set), but {available_what} is {available} bytes; {} stretches the box \
+         most (its active box {stretch_min:?}..{stretch_max:?}; without it the box is {} voxels)",
+        dims[0], dims[1], dims[2], dims[0] * dims[1] * dims[2], stretcher.display(), without
+    )]
+    UnionTooLarge {
+        union_min: [i64; 3],
+        union_max: [i64; 3],
+        dims: [u64; 3],
+        frames: usize,
+        needed: u64,
+        available: u64,
+        available_what: String,
+        stretcher: PathBuf,
+        stretch_min: [i64; 3],
+        stretch_max: [i64; 3],
+        without: u64,
+    },
 }

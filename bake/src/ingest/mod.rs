@@ -4,17 +4,20 @@
 //!
 //! * **OpenVDB** (`.vdb`, one file per frame, e.g. Mantaflow's `fluid_data_0016.vdb`), read with
 //!   `vdb-rs` 0.6 behind a defensive header parser and a panic guard (what vdb-rs does and does
-//!   not check is documented at the top of `ingest/vdb/mod.rs`). The named float grid (default
-//!   `density`) is read; its active voxels and active tiles are the data, inactive voxels are 0
-//!   (the grid's background value is kept in [`Sequence::background`]). Frames are baked over
-//!   the **union** of the active bounding boxes of all frames ([`Sequence::union_box`],
-//!   [`Sequence::index_origin`]).
+//!   not check is documented at the top of `ingest/vdb/mod.rs`). The named scalar grid (default
+//!   `density`; `float`, half-float or `double`, the latter converted to f32) is read; its
+//!   active voxels and active tiles are the data, inactive voxels are 0, and a grid whose
+//!   background is not 0 is refused. Frames are baked over the **union** of the active bounding
+//!   boxes of all frames ([`Sequence::union_box`], [`Sequence::index_origin`]); before the
+//!   dense frames are allocated, frames × union voxels × 4 bytes plus the bake's working set is
+//!   checked against the memory limit ([`IngestOptions::memory_limit`]), naming the union box
+//!   and the frame that stretches it.
 //! * **NumPy** (`.npy`), 3-D arrays of `f4`, `f8`, `f2` or `u1` (u8 is mapped to `v / 255`).
-//!   Axis convention: a C-ordered array is indexed `arr[z][y][x]` (shape `(nz, ny, nx)`, the
-//!   contract's "zyx"); a Fortran-ordered array with shape `(a, b, c)` stores its *first* axis
-//!   fastest and is read as `(x, y, z)`, i.e. `nx = a, ny = b, nz = c`. In both cases the
-//!   element order in the file is exactly our x-fastest layout, so `np.save(vol_zyx)` and
-//!   `np.save(np.asfortranarray(vol_zyx.T))` give the same volume.
+//!   Axis convention: the array as `np.load` returns it is indexed `arr[z][y][x]` (shape
+//!   `(nz, ny, nx)`, the contract's "zyx"), whatever its memory order: a C-ordered array's
+//!   elements are already in our x-fastest layout; a Fortran-ordered one (first axis fastest)
+//!   is transposed on reading, so `np.save(vol)` and `np.save(np.asfortranarray(vol))` give
+//!   the same volume.
 //! * **raw** (`.raw`): headerless little-endian voxels, x fastest, dims and type given by
 //!   [`RawSpec`] (`f32`, `f16` or `u8`, the latter mapped to `v / 255`).
 //!
@@ -39,6 +42,7 @@
 mod error;
 mod guard;
 mod inputs;
+mod memory;
 mod npy;
 mod raw;
 mod union;
@@ -53,6 +57,7 @@ use rayon::prelude::*;
 
 pub use error::IngestError;
 pub use inputs::{expand_inputs, sort_natural, InputKind, FRAME_EXTENSIONS};
+pub use memory::{parse_bytes, BAKE_WORKING_BYTES_PER_VOXEL, MEMORY_LIMIT_ENV};
 use values::validate_values;
 
 /// Largest dense frame (voxels) ingest will allocate: 2^30 voxels = 4 GiB of f32 per frame.
@@ -109,6 +114,10 @@ pub struct IngestOptions {
     /// Refuse sequences with fewer frames (the bake sets 2m + 2 for crossfade length m).
     /// Default 1; an empty sequence is always refused.
     pub min_frames: usize,
+    /// VDB only: bytes the dense sequence over the union box (plus the bake's working set,
+    /// [`BAKE_WORKING_BYTES_PER_VOXEL`]) may take. `None`: [`MEMORY_LIMIT_ENV`] if set, else
+    /// the machine's available memory (/proc/meminfo).
+    pub memory_limit: Option<u64>,
 }
 
 impl Default for IngestOptions {
@@ -118,6 +127,7 @@ impl Default for IngestOptions {
             raw: None,
             clamp: false,
             min_frames: 1,
+            memory_limit: None,
         }
     }
 }
@@ -135,9 +145,8 @@ pub struct Sequence {
     /// `UniformScaleMap`), `[0, 0, 0]` for npy/raw. The world position of dense voxel
     /// (x, y, z) is `translation + voxel_size * (index_origin + (x, y, z))`, per axis.
     pub translation: [f64; 3],
-    /// Value of the source grid's inactive voxels: the VDB grid's background (read as 0 in the
-    /// dense frames, see the module docs), 0 for npy/raw. If the frames disagree, the first
-    /// frame's value is kept and a warning names each other one.
+    /// Value of the source grid's inactive voxels: always 0 (a VDB grid with another background
+    /// is refused, see the module docs), recorded in the package.
     pub background: f32,
     /// Dense f32 frames in input order, `idx = x + nx * (y + ny * z)`.
     pub frames: Vec<Vec<f32>>,

@@ -1,8 +1,8 @@
 //! NumPy `.npy` frames via npyz.
 //!
-//! Axis convention (see the module docs of `ingest`): C order means shape `(nz, ny, nx)` and
-//! `arr[z][y][x]`; Fortran order means shape `(nx, ny, nz)` with the first axis fastest. Either
-//! way the stored element order is x fastest, so elements are taken in file order.
+//! Axis convention (see the module docs of `ingest`): shape `(nz, ny, nx)` and `arr[z][y][x]`
+//! as `np.load` returns it. C order stores x fastest, our layout, so elements are taken in file
+//! order; Fortran order stores z fastest and is transposed into our layout after decoding.
 
 use std::path::Path;
 
@@ -62,10 +62,8 @@ pub(super) fn decode(path: &Path, bytes: &[u8]) -> Result<([usize; 3], Vec<f32>)
             "expected a 3-D array, got shape {shape:?}"
         )));
     };
-    let dims64 = match header.order() {
-        Order::C => [c, b, a],
-        Order::Fortran => [a, b, c],
-    };
+    let fortran = header.order() == Order::Fortran;
+    let dims64 = [c, b, a];
     let n = check_voxels(path, "the array", dims64)?;
     let dims = dims64.map(|d| d as usize);
 
@@ -108,7 +106,24 @@ pub(super) fn decode(path: &Path, bytes: &[u8]) -> Result<([usize; 3], Vec<f32>)
         Elem::F64 => convert(file, n, |v: f64| v as f32).map_err(read_err)?,
         Elem::U8 => convert(file, n, |v: u8| f32::from(v) / 255.0).map_err(read_err)?,
     };
+    if fortran {
+        return Ok((dims, from_fortran(&data, dims, path)?));
+    }
     Ok((dims, data))
+}
+
+/// Fortran order (z fastest: element `z + nz * (y + ny * x)`) → our x-fastest layout.
+fn from_fortran(data: &[f32], dims: [usize; 3], path: &Path) -> Result<Vec<f32>, IngestError> {
+    let [nx, ny, nz] = dims;
+    let mut out = super::values::alloc_zeroed(data.len(), path)?;
+    for (x, plane) in data.chunks_exact(ny * nz).enumerate() {
+        for (y, column) in plane.chunks_exact(nz).enumerate() {
+            for (z, &v) in column.iter().enumerate() {
+                out[x + nx * (y + ny * z)] = v;
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Reads `n` elements of `T` and converts each to f32 without an intermediate buffer.

@@ -89,7 +89,7 @@ fn descriptors_of_a_real_file() {
     assert_eq!(d.file_voxel_count, Some(3506));
     let v = grids.iter().find(|g| g.name == "velocity").unwrap();
     assert_eq!(v.type_name, "Tree_vec3s_5_4_3_HalfFloat");
-    let root = vdb::parse_root(&bytes, d).unwrap();
+    let root = vdb::parse_root(&bytes, d, vdb::ValueWidth::F32).unwrap();
     assert_eq!(root.transform.map, "UniformScaleMap");
     assert_eq!(root.transform.voxel_size, [0.125; 3]);
     assert_eq!(root.transform.translation, [0.0; 3]);
@@ -112,7 +112,7 @@ fn leaf_sized_tiles_of_a_real_grid_fill_their_extent() {
         .iter()
         .all(|(_, v, l)| *l == vdb_rs::VdbLevel::Node3 && *v == -1.0));
 
-    let f = vdb::read_float_grid(&path, &bytes, "shadow").unwrap();
+    let f = vdb::read_scalar_grid(&path, &bytes, "shadow").unwrap();
     let o = f.own.unwrap();
     assert_eq!(o.min, [0, 0, 0]);
     assert_eq!(o.dims, [32, 32, 48]);
@@ -125,7 +125,7 @@ fn leaf_sized_tiles_of_a_real_grid_fill_their_extent() {
 fn empty_real_grid_reads_as_none() {
     let path = sample("mantaflow-plume", "fluid_data_0016.vdb");
     let bytes = std::fs::read(&path).unwrap();
-    let f = vdb::read_float_grid(&path, &bytes, "flame").unwrap();
+    let f = vdb::read_scalar_grid(&path, &bytes, "flame").unwrap();
     assert!(f.own.is_none());
     assert!(f.warnings.is_empty(), "{:?}", f.warnings);
 }

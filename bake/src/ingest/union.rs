@@ -6,15 +6,14 @@ use std::path::{Path, PathBuf};
 use cloudloop_format::SourceInfo;
 use rayon::prelude::*;
 
+use super::memory::{check_union_memory, FrameBox};
 use super::values::{alloc_zeroed, check_voxels, validate_values};
 use super::{read_file, vdb, IngestError, IngestOptions, Loaded, Sequence};
 
-/// A VDB frame: dense over its own active box (None = empty grid), its transform and its grid's
-/// background value.
+/// A VDB frame: dense over its own active box (None = empty grid) and its transform.
 pub(super) struct VdbBody {
     own: Option<vdb::OwnBox>,
     transform: vdb::Transform,
-    background: f32,
 }
 
 /// Reads one VDB frame's grid over its own active box and validates it.
@@ -23,7 +22,7 @@ pub(super) fn load_vdb_frame(
     opts: &IngestOptions,
 ) -> Result<Loaded<VdbBody>, IngestError> {
     let (bytes, source) = read_file(path)?;
-    let frame = vdb::read_float_grid(path, &bytes, &opts.grid)?;
+    let frame = vdb::read_scalar_grid(path, &bytes, &opts.grid)?;
     drop(bytes);
     let mut warnings = frame.warnings;
     let mut own = frame.own;
@@ -41,24 +40,24 @@ pub(super) fn load_vdb_frame(
         body: VdbBody {
             own,
             transform: frame.transform,
-            background: frame.background,
         },
     })
 }
 
-/// Cross-frame checks for VDB frames (one transform; a differing background is a warning), the
+/// Cross-frame checks for VDB frames (one transform), the
 /// union box, and placement into it.
 pub(super) fn assemble_vdb(
     paths: &[PathBuf],
     opts: &IngestOptions,
     bodies: Vec<VdbBody>,
     sources: Vec<SourceInfo>,
-    mut warnings: Vec<String>,
+    warnings: Vec<String>,
 ) -> Result<Sequence, IngestError> {
     let first = &paths[0];
     let last = &paths[paths.len() - 1];
     let transform = bodies[0].transform.clone();
-    let background = bodies[0].background;
+    // Every frame's background is 0: read_scalar_grid refuses any other.
+    let background = 0.0;
     let mut owns = Vec::with_capacity(bodies.len());
     let mut lo = [i64::MAX; 3];
     let mut hi = [i64::MIN; 3];
@@ -70,16 +69,6 @@ pub(super) fn assemble_vdb(
                 path: path.clone(),
                 other: body.transform.to_string(),
             });
-        }
-        if body.background.to_bits() != background.to_bits() {
-            warnings.push(format!(
-                "{}: grid '{}' has background value {}, but the first frame {} has {background}; \
-                 the sequence records {background}",
-                path.display(),
-                opts.grid,
-                body.background,
-                first.display()
-            ));
         }
         if let Some(o) = &body.own {
             for a in 0..3 {
@@ -102,6 +91,18 @@ pub(super) fn assemble_vdb(
         (hi[2] - lo[2] + 1) as u64,
     ];
     check_voxels(first, "the union of all frames' active boxes", ext)?;
+    let boxes: Vec<FrameBox> = owns
+        .iter()
+        .map(|o| {
+            o.as_ref().map(|o| {
+                (
+                    o.min,
+                    [0, 1, 2].map(|a| o.min[a] + o.dims[a] as i64 - 1),
+                )
+            })
+        })
+        .collect();
+    check_union_memory(paths, &boxes, (lo, hi), opts.memory_limit)?;
     let to_i32 = |v: i64, path: &Path| {
         i32::try_from(v).map_err(|_| IngestError::Vdb {
             path: path.to_path_buf(),

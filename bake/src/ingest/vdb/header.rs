@@ -45,6 +45,8 @@ pub(in crate::ingest) struct GridDesc {
     pub name: String,
     pub type_name: String,
     pub instance_parent: String,
+    /// Offset of the descriptor's three u64 offsets (grid, blocks, end) in the file header.
+    pub offsets_at: usize,
     /// Offset just past the grid's metadata (where the transform starts).
     pub after_meta: usize,
     pub half: bool,
@@ -60,6 +62,16 @@ pub(in crate::ingest) struct RootInfo {
     /// Active root tiles: (minimum corner, value).
     pub active_tiles: Vec<([i32; 3], f32)>,
     pub children: u32,
+    /// Byte range of the root header from its buffer count to the end of its tiles (the
+    /// children follow).
+    pub header_span: (usize, usize),
+}
+
+/// Width of a scalar grid's values in the file: 4 (`float`) or 8 (`double`, converted to f32).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(in crate::ingest) enum ValueWidth {
+    F32,
+    F64,
 }
 
 /// Bounds-checked little-endian reader over the file bytes.
@@ -115,6 +127,13 @@ impl<'a> Rd<'a> {
     }
     fn f32(&mut self, what: &str) -> Result<f32, String> {
         Ok(f32::from_le_bytes(self.arr(what)?))
+    }
+    /// A scalar value of the given width, as f64 (exact for both).
+    fn value(&mut self, width: ValueWidth, what: &str) -> Result<f64, String> {
+        Ok(match width {
+            ValueWidth::F32 => f64::from(self.f32(what)?),
+            ValueWidth::F64 => f64::from_le_bytes(self.arr(what)?),
+        })
     }
     fn vec3d(&mut self, what: &str) -> Result<[f64; 3], String> {
         let mut v = [0.0; 3];
@@ -209,6 +228,7 @@ pub(in crate::ingest) fn parse_descriptors(b: &[u8]) -> Result<Vec<GridDesc>, St
         let name = r.string(&what)?;
         let type_name = r.string(&what)?;
         let instance_parent = r.string(&what)?;
+        let offsets_at = r.pos;
         let grid_pos = r.u64(&what)?;
         let block_pos = r.u64(&what)?;
         let end_pos = r.u64(&what)?;
@@ -239,6 +259,7 @@ pub(in crate::ingest) fn parse_descriptors(b: &[u8]) -> Result<Vec<GridDesc>, St
             name,
             type_name,
             instance_parent,
+            offsets_at,
             after_meta: g.pos,
             half: meta.half,
             file_bbox,
@@ -249,8 +270,24 @@ pub(in crate::ingest) fn parse_descriptors(b: &[u8]) -> Result<Vec<GridDesc>, St
     Ok(grids)
 }
 
-/// Parses a grid's transform and root-node header (background, root tiles, child count).
-pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInfo, String> {
+/// Converts a value read as f64 to the f32 we compute in, refusing one beyond the f32 range
+/// (a finite double that would become infinite).
+pub(in crate::ingest) fn to_f32(v: f64) -> Result<f32, f64> {
+    let f = v as f32;
+    if v.is_finite() && !f.is_finite() {
+        Err(v)
+    } else {
+        Ok(f)
+    }
+}
+
+/// Parses a grid's transform and root-node header (background, root tiles, child count), with
+/// values `width` bytes wide.
+pub(in crate::ingest) fn parse_root(
+    b: &[u8],
+    desc: &GridDesc,
+    width: ValueWidth,
+) -> Result<RootInfo, String> {
     let mut r = Rd::at(b, desc.after_meta as u64)?;
     let what = format!("grid '{}' transform", desc.name);
     let map = r.string(&what)?;
@@ -289,6 +326,7 @@ pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInf
         ));
     }
     let what = format!("grid '{}' root node", desc.name);
+    let header_start = r.pos;
     let buffers = r.u32(&what)?;
     if buffers != 1 {
         return Err(format!(
@@ -296,11 +334,24 @@ pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInf
             desc.name
         ));
     }
-    let background = r.f32(&what)?;
+    let range = |v: f64, what: &str| {
+        to_f32(v).map_err(|v| {
+            format!(
+                "grid '{}': {what} {v:e} is beyond the f32 range (largest {:e})",
+                desc.name,
+                f32::MAX
+            )
+        })
+    };
+    let background = range(r.value(width, &what)?, "background value")?;
     let tiles = r.u32(&what)?;
     let children = r.u32(&what)?;
-    // A tile is 3 x i32 + f32 + u8 = 17 bytes.
-    if (tiles as usize).saturating_mul(17) > r.left() {
+    // A tile is 3 x i32 + value + u8 = 17 or 21 bytes.
+    let tile_bytes = match width {
+        ValueWidth::F32 => 17,
+        ValueWidth::F64 => 21,
+    };
+    if (tiles as usize).saturating_mul(tile_bytes) > r.left() {
         return Err(format!(
             "grid '{}': {tiles} root tiles do not fit in the file (truncated?)",
             desc.name
@@ -309,9 +360,9 @@ pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInf
     let mut active_tiles = Vec::new();
     for _ in 0..tiles {
         let origin = r.vec3i(&what)?;
-        let value = r.f32(&what)?;
+        let value = r.value(width, &what)?;
         if r.u8(&what)? != 0 {
-            active_tiles.push((origin, value));
+            active_tiles.push((origin, range(value, "root tile value")?));
         }
     }
     Ok(RootInfo {
@@ -323,5 +374,6 @@ pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInf
         background,
         active_tiles,
         children,
+        header_span: (header_start, r.pos),
     })
 }

@@ -9,9 +9,10 @@
 //!   root-node header ourselves, with every length checked against the file size, and only
 //!   then call vdb-rs — every call inside [`guarded`], which turns panics into errors and keeps
 //!   the default panic hook quiet for them.
-//! * `read_grid::<f32>` does not check the grid's value type (a `vec3s` grid "reads" fine and
+//! * `read_grid::<T>` does not check the grid's value type (a `vec3s` grid "reads" fine and
 //!   yields garbage/nothing), so the descriptor's type name must be `Tree_float_5_4_3`
-//!   (optionally with `_HalfFloat`); vdb-rs only implements the 5-4-3 tree.
+//!   (optionally with `_HalfFloat`) or `Tree_double_5_4_3`; vdb-rs only implements the 5-4-3
+//!   tree.
 //! * Half-precision grids: vdb-rs decodes leaf and internal-node values from f16 when the grid
 //!   metadata has `is_saved_as_half_float = true`; we require that flag to agree with the
 //!   `_HalfFloat` type-name suffix.
@@ -22,8 +23,15 @@
 //!   We fill the whole extent `[p, p + e)`.
 //! * It reads and **discards root-level tiles** (4096³ each) and the background value. Our own
 //!   root-header parse keeps them: active root tiles become part of the data (and are then far
-//!   beyond [`super::MAX_FRAME_VOXELS`]); the background is kept in the frame (inactive voxels
-//!   are read as 0), a nonzero one gives a warning and a non-finite one an error.
+//!   beyond [`super::MAX_FRAME_VOXELS`]). A background other than 0 is refused: it is the
+//!   density of all space outside the active voxels, which no bounded box can hold (a
+//!   non-finite one is reported as a corrupt grid).
+//! * It reads the root header's background and tile values as 4 bytes whatever the value type
+//!   (below the root it honours the type). For `Tree_double_5_4_3` grids we parse the root
+//!   header with 8-byte values ourselves and hand vdb-rs a copy of the file whose root header is
+//!   re-encoded as vdb-rs reads it ([`float_root_view`]); values are converted to f32, and a
+//!   double beyond the f32 range is an error naming the voxel. Double grids saved as half
+//!   floats are refused (vdb-rs decodes half floats only into f32 grids).
 //! * Only the `UniformScaleMap`, `UniformScaleTranslateMap` and `ScaleTranslateMap` transforms
 //!   are supported by vdb-rs; others are refused before vdb-rs would panic on them.
 //!
@@ -43,10 +51,13 @@ use vdb_rs::{ParseError, VdbLevel, VdbReader};
 use super::guard::guarded;
 use super::values::{alloc_zeroed, check_voxels};
 use super::IngestError;
+use header::{to_f32, GridDesc, RootInfo};
+pub(super) use header::ValueWidth;
 pub(super) use header::{parse_descriptors, parse_root, Transform};
 
-/// The only tree layout vdb-rs implements, for scalar floats.
+/// The only tree layout vdb-rs implements, for scalar floats and doubles.
 const FLOAT_TREE: &str = "Tree_float_5_4_3";
+const DOUBLE_TREE: &str = "Tree_double_5_4_3";
 const HALF_SUFFIX: &str = "_HalfFloat";
 /// Extent (voxels per axis) of a root-level tile: 32 * 16 * 8.
 const ROOT_TILE_EXTENT: i64 = 4096;
@@ -69,8 +80,6 @@ pub(super) struct VdbFrame {
     /// None when the grid has no active voxels or tiles.
     pub own: Option<OwnBox>,
     pub transform: Transform,
-    /// The grid's background value (the value of its inactive voxels, which we read as 0).
-    pub background: f32,
     pub warnings: Vec<String>,
 }
 
@@ -146,9 +155,134 @@ fn fill_cube(o: &mut OwnBox, c: [i64; 3], e: i64, v: f32) {
     }
 }
 
-/// Reads the float grid `grid` of an in-memory VDB file into a dense box over its own active
-/// voxels and tiles (no value validation here; see `super::validate_values`).
-pub(super) fn read_float_grid(
+/// The scalar value types we read: a descriptor type name without its `_HalfFloat` suffix.
+fn value_width(base_type: &str) -> Option<ValueWidth> {
+    match base_type {
+        FLOAT_TREE => Some(ValueWidth::F32),
+        DOUBLE_TREE => Some(ValueWidth::F64),
+        _ => None,
+    }
+}
+
+/// A copy of the file that vdb-rs reads correctly for a double grid: vdb-rs reads the root
+/// header's background and tile values as 4 bytes whatever the value type (below the root it
+/// honours the type), so the root header of `root` is re-encoded with a 4-byte zero
+/// background and no tiles (we parsed those ourselves), and every grid offset behind it in the
+/// descriptors moves by the bytes removed.
+fn float_root_view(bytes: &[u8], grids: &[GridDesc], root: &RootInfo) -> Vec<u8> {
+    let (start, end) = root.header_span;
+    let mut header = Vec::with_capacity(16);
+    header.extend(1u32.to_le_bytes());
+    header.extend(0u32.to_le_bytes());
+    header.extend(0u32.to_le_bytes());
+    header.extend(root.children.to_le_bytes());
+    let removed = (end - start - header.len()) as u64;
+    let mut view = Vec::with_capacity(bytes.len() - removed as usize);
+    view.extend_from_slice(&bytes[..start]);
+    view.extend(header);
+    view.extend_from_slice(&bytes[end..]);
+    for d in grids {
+        for k in 0..3 {
+            let at = d.offsets_at + 8 * k;
+            let mut w = [0u8; 8];
+            w.copy_from_slice(&view[at..at + 8]);
+            let off = u64::from_le_bytes(w);
+            if off > start as u64 {
+                view[at..at + 8].copy_from_slice(&(off - removed).to_le_bytes());
+            }
+        }
+    }
+    view
+}
+
+/// Pass 1 and 2 over a grid read by vdb-rs: the own box of its active voxels and tiles (and the
+/// root tiles of our own parse), values converted to f32 (a double beyond the f32 range is an
+/// error naming the voxel), and the active-voxel count.
+fn densify<T: Copy + Into<f64>>(
+    g: &vdb_rs::Grid<T>,
+    root: &RootInfo,
+    path: &Path,
+    grid: &str,
+) -> Result<(Option<OwnBox>, u64), IngestError> {
+    let vdb_err = |message: String| IngestError::Vdb {
+        path: path.to_path_buf(),
+        message,
+    };
+    if g.tree.root_nodes.len() != root.children as usize {
+        return Err(vdb_err(format!(
+            "vdb-rs read {} root children of grid '{grid}', the root header says {}",
+            g.tree.root_nodes.len(),
+            root.children
+        )));
+    }
+    // Pass 1: bounding box and active-voxel count (tiles count their whole extent).
+    let mut bbox = BBox::new();
+    let mut active: u64 = 0;
+    for (p, _, level) in g.iter() {
+        let c = index_coord(p.to_array()).map_err(vdb_err)?;
+        let e = level_extent(level);
+        bbox.add_cube(c, e);
+        active += (e * e * e) as u64;
+    }
+    for (c, _) in &root.active_tiles {
+        bbox.add_cube(c.map(i64::from), ROOT_TILE_EXTENT);
+        active = active.saturating_add((ROOT_TILE_EXTENT as u64).pow(3));
+    }
+    if bbox.is_empty() {
+        return Ok((None, 0));
+    }
+    let ext = [
+        (bbox.hi[0] - bbox.lo[0] + 1) as u64,
+        (bbox.hi[1] - bbox.lo[1] + 1) as u64,
+        (bbox.hi[2] - bbox.lo[2] + 1) as u64,
+    ];
+    if bbox
+        .lo
+        .iter()
+        .chain(&bbox.hi)
+        .any(|&v| i32::try_from(v).is_err())
+    {
+        return Err(vdb_err(format!(
+            "grid '{grid}': active box {:?}..{:?} leaves the i32 index range",
+            bbox.lo, bbox.hi
+        )));
+    }
+    let n = check_voxels(path, "the grid's active bounding box", ext)?;
+    let mut own = OwnBox {
+        min: bbox.lo,
+        dims: [ext[0] as usize, ext[1] as usize, ext[2] as usize],
+        data: alloc_zeroed(n, path)?,
+    };
+    // Pass 2: fill.
+    for (c, v) in &root.active_tiles {
+        fill_cube(&mut own, c.map(i64::from), ROOT_TILE_EXTENT, *v);
+    }
+    for (p, v, level) in g.iter() {
+        let c = index_coord(p.to_array()).map_err(vdb_err)?;
+        let v = to_f32(v.into()).map_err(|v| {
+            vdb_err(format!(
+                "grid '{grid}': value {v:e} at index {c:?} is beyond the f32 range (largest {:e})",
+                f32::MAX
+            ))
+        })?;
+        match level {
+            VdbLevel::Voxel => {
+                let [nx, ny, _] = own.dims;
+                let x = (c[0] - own.min[0]) as usize;
+                let y = (c[1] - own.min[1]) as usize;
+                let z = (c[2] - own.min[2]) as usize;
+                own.data[x + nx * (y + ny * z)] = v;
+            }
+            tile => fill_cube(&mut own, c, level_extent(tile), v),
+        }
+    }
+    Ok((Some(own), active))
+}
+
+/// Reads the scalar (`float` or `double`) grid `grid` of an in-memory VDB file into a dense
+/// f32 box over its own active voxels and tiles (no value validation here; see
+/// `super::validate_values`). A non-zero background is refused (see the module docs).
+pub(super) fn read_scalar_grid(
     path: &Path,
     bytes: &[u8],
     grid: &str,
@@ -172,10 +306,11 @@ pub(super) fn read_float_grid(
         .type_name
         .strip_suffix(HALF_SUFFIX)
         .unwrap_or(&desc.type_name);
-    if base_type != FLOAT_TREE {
-        if base_type.starts_with("Tree_float_") {
+    let Some(width) = value_width(base_type) else {
+        if base_type.starts_with("Tree_float_") || base_type.starts_with("Tree_double_") {
             return Err(vdb_err(format!(
-                "grid '{grid}' is a float grid with tree layout '{}', but vdb-rs only reads {FLOAT_TREE}",
+                "grid '{grid}' is a scalar grid with tree layout '{}', but vdb-rs only reads \
+                 the 5-4-3 tree ({FLOAT_TREE}, {DOUBLE_TREE})",
                 desc.type_name
             )));
         }
@@ -184,11 +319,18 @@ pub(super) fn read_float_grid(
             grid: grid.to_owned(),
             type_name: desc.type_name.clone(),
         });
-    }
+    };
     if half_by_type != desc.half {
         return Err(vdb_err(format!(
             "grid '{grid}': type '{}' disagrees with its is_saved_as_half_float metadata ({})",
             desc.type_name, desc.half
+        )));
+    }
+    if width == ValueWidth::F64 && desc.half {
+        return Err(vdb_err(format!(
+            "grid '{grid}' is a double grid saved as half floats ('{}'); vdb-rs decodes half \
+             floats only for float grids: re-save it without half-float compression",
+            desc.type_name
         )));
     }
     if !desc.instance_parent.is_empty() {
@@ -197,97 +339,45 @@ pub(super) fn read_float_grid(
             desc.instance_parent
         )));
     }
-    let root = parse_root(bytes, desc).map_err(vdb_err)?;
+    let root = parse_root(bytes, desc, width).map_err(vdb_err)?;
     if !root.background.is_finite() {
         return Err(vdb_err(format!(
             "grid '{grid}' has a non-finite background value {}",
             root.background
         )));
     }
+    if root.background != 0.0 {
+        return Err(IngestError::NonZeroBackground {
+            path: path.to_path_buf(),
+            grid: grid.to_owned(),
+            background: root.background,
+        });
+    }
 
-    let read = guarded(
-        "vdb-rs",
-        || -> Result<(Option<OwnBox>, u64), IngestError> {
+    let read = match width {
+        ValueWidth::F32 => guarded("vdb-rs", || -> Result<_, IngestError> {
             let mut reader =
                 VdbReader::new(Cursor::new(bytes)).map_err(|e| vdb_err(describe(&e)))?;
             let g = reader
                 .read_grid::<f32>(grid)
                 .map_err(|e| vdb_err(describe(&e)))?;
-            if g.tree.root_nodes.len() != root.children as usize {
-                return Err(vdb_err(format!(
-                    "vdb-rs read {} root children of grid '{grid}', the root header says {}",
-                    g.tree.root_nodes.len(),
-                    root.children
-                )));
-            }
-            // Pass 1: bounding box and active-voxel count (tiles count their whole extent).
-            let mut bbox = BBox::new();
-            let mut active: u64 = 0;
-            for (p, _, level) in g.iter() {
-                let c = index_coord(p.to_array()).map_err(vdb_err)?;
-                let e = level_extent(level);
-                bbox.add_cube(c, e);
-                active += (e * e * e) as u64;
-            }
-            for (c, _) in &root.active_tiles {
-                bbox.add_cube(c.map(i64::from), ROOT_TILE_EXTENT);
-                active = active.saturating_add((ROOT_TILE_EXTENT as u64).pow(3));
-            }
-            if bbox.is_empty() {
-                return Ok((None, 0));
-            }
-            let ext = [
-                (bbox.hi[0] - bbox.lo[0] + 1) as u64,
-                (bbox.hi[1] - bbox.lo[1] + 1) as u64,
-                (bbox.hi[2] - bbox.lo[2] + 1) as u64,
-            ];
-            if bbox
-                .lo
-                .iter()
-                .chain(&bbox.hi)
-                .any(|&v| i32::try_from(v).is_err())
-            {
-                return Err(vdb_err(format!(
-                    "grid '{grid}': active box {:?}..{:?} leaves the i32 index range",
-                    bbox.lo, bbox.hi
-                )));
-            }
-            let n = check_voxels(path, "the grid's active bounding box", ext)?;
-            let mut own = OwnBox {
-                min: bbox.lo,
-                dims: [ext[0] as usize, ext[1] as usize, ext[2] as usize],
-                data: alloc_zeroed(n, path)?,
-            };
-            // Pass 2: fill.
-            for (c, v) in &root.active_tiles {
-                fill_cube(&mut own, c.map(i64::from), ROOT_TILE_EXTENT, *v);
-            }
-            for (p, v, level) in g.iter() {
-                let c = index_coord(p.to_array()).map_err(vdb_err)?;
-                match level {
-                    VdbLevel::Voxel => {
-                        let [nx, ny, _] = own.dims;
-                        let x = (c[0] - own.min[0]) as usize;
-                        let y = (c[1] - own.min[1]) as usize;
-                        let z = (c[2] - own.min[2]) as usize;
-                        own.data[x + nx * (y + ny * z)] = v;
-                    }
-                    tile => fill_cube(&mut own, c, level_extent(tile), v),
-                }
-            }
-            Ok((Some(own), active))
-        },
-    );
+            densify(&g, &root, path, grid)
+        }),
+        ValueWidth::F64 => {
+            let view = float_root_view(bytes, &grids, &root);
+            guarded("vdb-rs", || -> Result<_, IngestError> {
+                let mut reader =
+                    VdbReader::new(Cursor::new(&view[..])).map_err(|e| vdb_err(describe(&e)))?;
+                let g = reader
+                    .read_grid::<f64>(grid)
+                    .map_err(|e| vdb_err(describe(&e)))?;
+                densify(&g, &root, path, grid)
+            })
+        }
+    };
     let (own, active) = read.map_err(vdb_err)??;
 
     let mut warnings = Vec::new();
-    if root.background != 0.0 {
-        warnings.push(format!(
-            "{}: grid '{grid}' has background value {}; inactive voxels are read as 0",
-            path.display(),
-            root.background
-        ));
-    }
     if let Some(expected) = desc.file_voxel_count {
         if u64::try_from(expected).ok() != Some(active) {
             warnings.push(format!(
@@ -310,7 +400,6 @@ pub(super) fn read_float_grid(
     Ok(VdbFrame {
         own,
         transform: root.transform,
-        background: root.background,
         warnings,
     })
 }
