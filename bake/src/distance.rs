@@ -14,6 +14,12 @@
 //! accumulation adds nothing visible. Identical frames give exactly 0. [`distance_matrix_naive`]
 //! is the plain f64 reference.
 //!
+//! Range: the f32 lanes hold sums of up to `TERMS·FLUSH` squared differences, which overflow
+//! for values beyond about 2.3e18. When any value's magnitude exceeds [`F32_KERNEL_MAX`] (or is
+//! not finite), [`distance_matrix`] computes in f64 instead ([`distance_matrix_wide`]), where
+//! no pair of finite f32 frames of up to 2^30 voxels can overflow (at most 2^30 · (2 · 3.4e38)²
+//! ≈ 5e86).
+//!
 //! The result does not depend on the number of rayon threads: the task decomposition depends only
 //! on the frame count and length, and partial sums are combined in a fixed order.
 
@@ -37,6 +43,9 @@ const BLOCK: usize = 1024;
 /// Aim for at least this many parallel tasks (independent of the actual thread count, so the
 /// floating-point summation order, and hence the result, is reproducible).
 const TARGET_TASKS: usize = 128;
+/// Largest value magnitude the f32 kernel takes: `(2·F32_KERNEL_MAX)²·TERMS·FLUSH` stays far
+/// below f32::MAX (3.4e38). Larger values go to [`distance_matrix_wide`].
+pub const F32_KERNEL_MAX: f32 = 1e18;
 /// Do not split a tile pair's voxels into segments shorter than this.
 const MIN_SEGMENT: usize = 16 * BLOCK;
 
@@ -54,6 +63,12 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
     let mut d = vec![0.0f64; n * n];
     if n < 2 || voxels == 0 {
         return d;
+    }
+    let in_range = frames
+        .par_iter()
+        .all(|f| f.iter().all(|v| v.abs() <= F32_KERNEL_MAX));
+    if !in_range {
+        return distance_matrix_wide(frames);
     }
 
     let tiles = n.div_ceil(TILE);
@@ -108,6 +123,40 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
     for i in 0..n {
         for j in i + 1..n {
             d[j * n + i] = d[i * n + j];
+        }
+    }
+    d
+}
+
+/// Eq. 1 in f64 throughout, parallel over rows: what [`distance_matrix`] falls back to for
+/// values beyond [`F32_KERNEL_MAX`] (no overflow for finite inputs; slower). Same layout,
+/// preconditions and edge cases.
+pub fn distance_matrix_wide(frames: &[&[f32]]) -> Vec<f64> {
+    let n = frames.len();
+    check_lengths(frames);
+    let rows: Vec<Vec<f64>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            (i + 1..n)
+                .map(|j| {
+                    frames[i]
+                        .iter()
+                        .zip(frames[j])
+                        .map(|(&a, &b)| {
+                            let diff = f64::from(a) - f64::from(b);
+                            diff * diff
+                        })
+                        .sum::<f64>()
+                })
+                .collect()
+        })
+        .collect();
+    let mut d = vec![0.0f64; n * n];
+    for (i, row) in rows.iter().enumerate() {
+        for (k, &v) in row.iter().enumerate() {
+            let j = i + 1 + k;
+            d[i * n + j] = v;
+            d[j * n + i] = v;
         }
     }
     d
@@ -284,6 +333,32 @@ fn micro_kernel(a: [&[f32]; MR], b: [&[f32]; NR]) -> [f64; MR * NR] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huge_values_do_not_overflow() {
+        // 3e38 squared overflows f32 (and 1e19 does after 16 terms): the f64 path takes them.
+        let v = 1000;
+        for big in [3e38f32, f32::MAX, 1e19, F32_KERNEL_MAX * 1.5] {
+            let a = vec![big; v];
+            let b = vec![0.0f32; v];
+            let mut c = vec![0.0f32; v];
+            c[7] = big;
+            let d = distance_matrix(&[&a, &b, &c]);
+            assert!(d.iter().all(|x| x.is_finite() && *x >= 0.0), "{big}: {d:?}");
+            let sq = f64::from(big) * f64::from(big);
+            let close = |x: f64, y: f64| ((x - y) / y).abs() < 1e-12;
+            assert!(close(d[1], sq * v as f64), "{big}: {d:?}");
+            assert!(close(d[2], sq * (v - 1) as f64), "{big}: {d:?}");
+            assert_eq!(d[5], sq, "{big}");
+            assert_eq!(d, distance_matrix_naive(&[&a, &b, &c]));
+        }
+        // At the kernel's limit the f32 kernel still agrees with the reference.
+        let a = vec![F32_KERNEL_MAX; 4 * SUB + 3];
+        let b = vec![0.0f32; 4 * SUB + 3];
+        let d = distance_matrix(&[&a, &b]);
+        let r = distance_matrix_naive(&[&a, &b]);
+        assert!(d[1].is_finite() && ((d[1] - r[1]) / r[1]).abs() < 1e-6, "{d:?} {r:?}");
+    }
 
     /// SplitMix64: small deterministic generator for test data.
     struct Rng(u64);

@@ -1409,3 +1409,87 @@ fn expand_folders_globs_files() {
     expect_no_inputs(s(&d.join("[.npy")), "invalid glob");
     assert!(matches!(expand_inputs(&[]), Err(IngestError::Empty)));
 }
+
+/// Creates a FIFO and a character device node (/dev/zero's numbers, 1:5) in `dir`: tests run
+/// as root and never point at /dev itself.
+fn special_files(dir: &Path) -> (PathBuf, PathBuf) {
+    let fifo = dir.join("pipe_0001.npy");
+    let dev = dir.join("zero_0001.npy");
+    for (args, what) in [
+        (vec!["mkfifo".to_owned(), fifo.display().to_string()], "mkfifo"),
+        (
+            vec![
+                "mknod".to_owned(),
+                dev.display().to_string(),
+                "c".into(),
+                "1".into(),
+                "5".into(),
+            ],
+            "mknod",
+        ),
+    ] {
+        let ok = std::process::Command::new(&args[0])
+            .args(&args[1..])
+            .status()
+            .unwrap_or_else(|e| panic!("{what}: {e}"))
+            .success();
+        assert!(ok, "{what} failed");
+    }
+    (fifo, dev)
+}
+
+#[test]
+fn special_files_and_empty_raw_dims_get_true_messages() {
+    let dir = tempfile::tempdir().unwrap();
+    let (fifo, dev) = special_files(dir.path());
+    // Named directly, in a folder or by a glob: each says what it is (no "dangling symlink",
+    // no "no such file"), and nothing is opened (a FIFO would block, a device never end).
+    for input in [
+        fifo.display().to_string(),
+        dev.display().to_string(),
+        dir.path().display().to_string(),
+        format!("{}/*.npy", dir.path().display()),
+    ] {
+        let e = expand_inputs(std::slice::from_ref(&input))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("is a FIFO (named pipe), not a regular file")
+                || e.contains("is a character device, not a regular file"),
+            "{input}: {e}"
+        );
+        assert!(!e.contains("dangling") && !e.contains("no such file"), "{e}");
+    }
+    // Library users who skip expand_inputs get the same from load_sequence.
+    for (p, what) in [(&fifo, "a FIFO (named pipe)"), (&dev, "a character device")] {
+        let e = load_sequence(std::slice::from_ref(p), &IngestOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(&*p.to_string_lossy()) && e.contains(what), "{e}");
+    }
+    // A dangling link is still called one.
+    let link = dir.path().join("gone_0001.npy");
+    std::os::unix::fs::symlink(dir.path().join("nothing.npy"), &link).unwrap();
+    let e = load_sequence(&[link], &IngestOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("dangling symlink"), "{e}");
+    // A raw spec with a zero dimension says so, not "needs 0 bytes".
+    let raw = dir.path().join("f.raw");
+    std::fs::write(&raw, [0u8; 256]).unwrap();
+    let opts = IngestOptions {
+        raw: Some(RawSpec {
+            dims: [0, 8, 8],
+            ty: RawType::F32,
+        }),
+        ..IngestOptions::default()
+    };
+    match load_sequence(&[raw], &opts) {
+        Err(e @ IngestError::EmptyVolume { .. }) => {
+            let m = e.to_string();
+            assert!(m.contains("f.raw") && m.contains("[0, 8, 8]"), "{m}");
+            assert!(m.contains("zero-length axis") && !m.contains("0 bytes"), "{m}");
+        }
+        other => panic!("{other:?}"),
+    }
+}

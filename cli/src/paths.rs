@@ -24,8 +24,9 @@ use cloudloop_format::atomic::same_file;
 
 use crate::Usage;
 
-/// What a file system entry that is not a regular file is, in words.
-fn kind_of(ft: std::fs::FileType) -> &'static str {
+/// What a file system entry that is not a regular file is, in words ("a FIFO (named pipe)",
+/// "a character device", "a folder", ...).
+pub fn kind_of(ft: std::fs::FileType) -> &'static str {
     #[cfg(unix)]
     {
         use std::os::unix::fs::FileTypeExt;

@@ -53,7 +53,7 @@ pub enum IngestError {
     },
     /// The requested grid does not hold scalar floats (e.g. `Tree_vec3s_5_4_3` velocity).
     #[error(
-        "{}: grid '{grid}' has type '{type_name}', but a scalar float grid (Tree_float_5_4_3) is needed",
+        "{}: grid '{grid}' has type '{type_name}', but a scalar float grid (Tree_float_5_4_3, or Tree_double_5_4_3 read as f32) is needed",
         path.display()
     )]
     NotFloatGrid {
@@ -154,7 +154,10 @@ pub enum IngestError {
         dims: [u64; 3],
     },
     /// An npy array or raw spec with a zero-length axis.
-    #[error("{}: volume {dims:?} has a zero-length axis", path.display())]
+    #[error(
+        "{}: volume {dims:?} (x, y, z) has a zero-length axis: every dimension must be at least 1",
+        path.display()
+    )]
     EmptyVolume { path: PathBuf, dims: [usize; 3] },
     /// Allocating a dense frame failed.
     #[error("{}: cannot allocate {bytes} bytes for a dense frame", path.display())]

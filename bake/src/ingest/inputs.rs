@@ -40,18 +40,28 @@ impl fmt::Display for InputKind {
     }
 }
 
-/// A frame-named entry of a folder or glob must be a regular file: a folder or a dangling link
-/// named like a frame is an error, never a silently missing frame.
-fn require_regular_file(p: &Path) -> Result<(), IngestError> {
-    if p.is_file() {
-        return Ok(());
+/// What `p` is when it is not a regular file (following links): a folder, a FIFO, a device, a
+/// dangling link; `None` for a regular file.
+pub(super) fn not_a_file(p: &Path) -> Option<String> {
+    match std::fs::metadata(p) {
+        Ok(m) if m.is_file() => None,
+        Ok(m) if m.is_dir() => Some("is a folder, not a frame file".to_owned()),
+        Ok(m) => Some(format!(
+            "is {}, not a regular file: refusing to read it",
+            cloudloop_cli::paths::kind_of(m.file_type())
+        )),
+        Err(_) if p.symlink_metadata().is_ok_and(|m| m.file_type().is_symlink()) => {
+            Some("is a link to nothing (dangling symlink)".to_owned())
+        }
+        Err(e) => Some(format!("cannot be read: {e}")),
     }
-    let what = if p.is_dir() {
-        "is a folder, not a frame file"
-    } else if p.symlink_metadata().is_ok() {
-        "is a link to nothing (dangling symlink)"
-    } else {
-        "cannot be read"
+}
+
+/// A frame-named entry of a folder or glob must be a regular file: a folder, a FIFO, a device
+/// or a dangling link named like a frame is an error, never a silently missing frame.
+fn require_regular_file(p: &Path) -> Result<(), IngestError> {
+    let Some(what) = not_a_file(p) else {
+        return Ok(());
     };
     Err(IngestError::Io {
         path: p.to_path_buf(),
@@ -130,6 +140,9 @@ pub fn expand_inputs(inputs: &[String]) -> Result<Vec<PathBuf>, IngestError> {
                     reason,
                 });
             }
+        } else if path.symlink_metadata().is_ok() {
+            // It exists but is neither a file nor a folder: a FIFO, a device, a dangling link.
+            require_regular_file(path)?;
         } else {
             return Err(IngestError::NoInputs {
                 input: input.clone(),

@@ -275,8 +275,15 @@ fn load_all<B: Send>(
     Ok((sources, warnings, bodies))
 }
 
-/// Reads a file and its [`SourceInfo`] (name and FNV-1a hash).
+/// Reads a file and its [`SourceInfo`] (name and FNV-1a hash). Anything but a regular file (a
+/// FIFO would block, a device never end) is refused before it is opened, saying what it is.
 fn read_file(path: &Path) -> Result<(Vec<u8>, SourceInfo), IngestError> {
+    if let Some(what) = inputs::not_a_file(path) {
+        return Err(IngestError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidInput, what),
+        });
+    }
     let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
         path: path.to_path_buf(),
         source,

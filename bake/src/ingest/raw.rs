@@ -9,7 +9,14 @@ use super::{IngestError, RawSpec, RawType};
 
 /// Decodes a raw frame; the file size must be exactly `nx * ny * nz * size_of(type)`.
 /// u8 voxels are mapped to `v / 255`.
+/// A dimension of 0 is refused first (it would otherwise "need 0 bytes").
 pub(super) fn decode(path: &Path, bytes: &[u8], spec: RawSpec) -> Result<Vec<f32>, IngestError> {
+    if spec.dims.contains(&0) {
+        return Err(IngestError::EmptyVolume {
+            path: path.to_path_buf(),
+            dims: spec.dims,
+        });
+    }
     let n = check_voxels(path, "the raw volume", spec.dims.map(|d| d as u64))?;
     let expected = n as u64 * spec.ty.size() as u64;
     if bytes.len() as u64 != expected {
