@@ -357,7 +357,10 @@ mod tests {
         let b = vec![0.0f32; 4 * SUB + 3];
         let d = distance_matrix(&[&a, &b]);
         let r = distance_matrix_naive(&[&a, &b]);
-        assert!(d[1].is_finite() && ((d[1] - r[1]) / r[1]).abs() < 1e-6, "{d:?} {r:?}");
+        assert!(
+            d[1].is_finite() && ((d[1] - r[1]) / r[1]).abs() < 1e-6,
+            "{d:?} {r:?}"
+        );
     }
 
     /// SplitMix64: small deterministic generator for test data.

@@ -9,11 +9,16 @@ use cloudloop_format::{ChannelInfo, ChannelKind};
 /// Channel description for density with the sequence's maximum density.
 pub fn density_channel(bits: u8, max_density: f32) -> ChannelInfo {
     let qmax = ((1u32 << bits) - 1) as f32;
-    let scale = if max_density > 0.0 && max_density.is_finite() {
+    let mut scale = if max_density > 0.0 && max_density.is_finite() {
         max_density / qmax
     } else {
         1.0 / qmax
     };
+    // Rounding up near f32::MAX could make the top code decode to infinity (which the format
+    // refuses): step down to the largest scale whose top code is finite.
+    while !(scale * qmax).is_finite() {
+        scale = f32::from_bits(scale.to_bits() - 1);
+    }
     ChannelInfo {
         kind: ChannelKind::Density,
         bits,
@@ -70,6 +75,20 @@ pub fn dequantize_into(bytes: &[u8], ch: &ChannelInfo, out: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn density_scale_top_code_stays_finite() {
+        for bits in [8, 16] {
+            for max in [f32::MAX, 3e38, 1.0] {
+                let c = density_channel(bits, max);
+                let top = c.scale * ((1u32 << bits) - 1) as f32;
+                assert!(
+                    top.is_finite() && top <= max * 1.000001,
+                    "{bits} {max}: {top}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn round_trip_error_is_at_most_half_a_step() {

@@ -819,15 +819,15 @@ fn vdb_double_grid_fixture() {
         for y in 0..8 {
             for x in -3..24 {
                 let (lx, ly, lz) = (x + 3, y - 2, z - 5);
-                let expect = if (0..12).contains(&lx) && (0..6).contains(&ly) && (0..4).contains(&lz)
-                {
-                    // The f64 value converted to f32 (not computed in f32).
-                    (0.001f64 * f64::from(1 + lx + 12 * ly + 72 * lz)) as f32
-                } else if x >= 16 && z < 8 {
-                    0.5
-                } else {
-                    0.0
-                };
+                let expect =
+                    if (0..12).contains(&lx) && (0..6).contains(&ly) && (0..4).contains(&lz) {
+                        // The f64 value converted to f32 (not computed in f32).
+                        (0.001f64 * f64::from(1 + lx + 12 * ly + 72 * lz)) as f32
+                    } else if x >= 16 && z < 8 {
+                        0.5
+                    } else {
+                        0.0
+                    };
                 active += usize::from(expect != 0.0);
                 assert_eq!(at(&seq, 0, [x, y, z]), expect, "voxel {:?}", [x, y, z]);
             }
@@ -861,7 +861,10 @@ fn vdb_double_grid_parse_errors_and_f32_range() {
     header.extend(0f64.to_le_bytes());
     header.extend(1u32.to_le_bytes());
     header.extend(2u32.to_le_bytes());
-    let hb = bytes.windows(header.len()).position(|w| w == header).unwrap();
+    let hb = bytes
+        .windows(header.len())
+        .position(|w| w == header)
+        .unwrap();
     let mut bg = bytes.clone();
     bg[hb + 4..hb + 12].copy_from_slice(&1e300f64.to_le_bytes());
     let p = dir.path().join("big_bg.vdb");
@@ -899,8 +902,8 @@ fn vdb_union_box_beyond_memory_is_refused_before_allocating() {
             assert!(m.contains("601x601x601 voxels, 12 frames"), "{m}");
             assert!(m.contains("f_11.vdb stretches the box most"), "{m}");
             assert!(m.contains("without it the box is 1 voxels"), "{m}");
-            let needed = 601u64.pow(3)
-                * (12 * 4 + cloudloop_bake::ingest::BAKE_WORKING_BYTES_PER_VOXEL);
+            let needed =
+                601u64.pow(3) * (12 * 4 + cloudloop_bake::ingest::BAKE_WORKING_BYTES_PER_VOXEL);
             assert!(m.contains(&format!("needs about {needed} bytes")), "{m}");
             assert!(m.contains("the memory limit is 1073741824 bytes"), "{m}");
         }
@@ -1100,9 +1103,15 @@ fn npy_c_and_fortran_order_and_dtypes() {
     };
     let files = [
         ("a_0.npy", npy_bytes("<f4", false, &[2, 3, 4], &le32)),
-        ("a_1.npy", npy_bytes("<f4", true, &[2, 3, 4], &fortran(4, &le32))),
+        (
+            "a_1.npy",
+            npy_bytes("<f4", true, &[2, 3, 4], &fortran(4, &le32)),
+        ),
         ("a_2.npy", npy_bytes(">f4", false, &[2, 3, 4], &be32)),
-        ("a_3.npy", npy_bytes("<f8", true, &[2, 3, 4], &fortran(8, &f64s))),
+        (
+            "a_3.npy",
+            npy_bytes("<f8", true, &[2, 3, 4], &fortran(8, &f64s)),
+        ),
         ("a_4.npy", npy_bytes("<f2", false, &[2, 3, 4], &f16s)),
     ];
     let seq = load_files(dir.path(), &files, &IngestOptions::default()).unwrap();
@@ -1416,7 +1425,10 @@ fn special_files(dir: &Path) -> (PathBuf, PathBuf) {
     let fifo = dir.join("pipe_0001.npy");
     let dev = dir.join("zero_0001.npy");
     for (args, what) in [
-        (vec!["mkfifo".to_owned(), fifo.display().to_string()], "mkfifo"),
+        (
+            vec!["mkfifo".to_owned(), fifo.display().to_string()],
+            "mkfifo",
+        ),
         (
             vec![
                 "mknod".to_owned(),
@@ -1458,7 +1470,10 @@ fn special_files_and_empty_raw_dims_get_true_messages() {
                 || e.contains("is a character device, not a regular file"),
             "{input}: {e}"
         );
-        assert!(!e.contains("dangling") && !e.contains("no such file"), "{e}");
+        assert!(
+            !e.contains("dangling") && !e.contains("no such file"),
+            "{e}"
+        );
     }
     // Library users who skip expand_inputs get the same from load_sequence.
     for (p, what) in [(&fifo, "a FIFO (named pipe)"), (&dev, "a character device")] {
@@ -1488,7 +1503,10 @@ fn special_files_and_empty_raw_dims_get_true_messages() {
         Err(e @ IngestError::EmptyVolume { .. }) => {
             let m = e.to_string();
             assert!(m.contains("f.raw") && m.contains("[0, 8, 8]"), "{m}");
-            assert!(m.contains("zero-length axis") && !m.contains("0 bytes"), "{m}");
+            assert!(
+                m.contains("zero-length axis") && !m.contains("0 bytes"),
+                "{m}"
+            );
         }
         other => panic!("{other:?}"),
     }

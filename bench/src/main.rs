@@ -18,6 +18,8 @@ mod synthetic;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+use cloudloop_cli::output::{print_stderr, print_stdout};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
@@ -98,11 +100,18 @@ fn main() -> ExitCode {
             "--quick" => cfg = Config::quick(),
             "--full" => cfg = Config::full(),
             "-h" | "--help" => {
-                println!("{USAGE}");
-                return ExitCode::SUCCESS;
+                return match print_stdout(&format!("{USAGE}\n")) {
+                    Ok(()) => ExitCode::SUCCESS,
+                    Err(e) => {
+                        print_stderr(&format!("cloudloop-bench: error: {e:#}\n"));
+                        ExitCode::FAILURE
+                    }
+                };
             }
             other => {
-                eprintln!("cloudloop-bench: unknown argument {other:?}\n{USAGE}");
+                print_stderr(&format!(
+                    "cloudloop-bench: unknown argument {other:?}\n{USAGE}\n"
+                ));
                 return ExitCode::from(2);
             }
         }
@@ -110,7 +119,7 @@ fn main() -> ExitCode {
     match run(&cfg) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("cloudloop-bench: error: {e:#}");
+            print_stderr(&format!("cloudloop-bench: error: {e:#}\n"));
             ExitCode::FAILURE
         }
     }
@@ -123,24 +132,26 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         play: child::sibling_binary("cloudloop-play")?,
     };
     if cfg!(debug_assertions) {
-        eprintln!("cloudloop-bench: warning: this is a debug build; run `make bench` for numbers");
+        print_stderr(
+            "cloudloop-bench: warning: this is a debug build; run `make bench` for numbers\n",
+        );
     }
     let tmp = tempfile::Builder::new()
         .prefix("cloudloop-bench-")
         .tempdir()
         .context("creating a temporary folder")?;
     let mut r = Report::default();
-    println!(
-        "cloudloop-bench {}  (workload {} frames x {}^3; temp {})",
+    r.out(&format!(
+        "cloudloop-bench {}  (workload {} frames x {}^3; temp {})\n",
         if cfg.full { "--full" } else { "--quick" },
         cfg.frames,
         cfg.side,
         tmp.path().display()
-    );
+    ));
 
     r.section("machine");
     let m = machine::Machine::probe();
-    print!("{}", m.describe());
+    r.out(&m.describe());
     r.row("load average at start (1/5/15 min)", machine::loadavg());
 
     let lim = stages::limits(&mut r, cfg);
@@ -168,6 +179,9 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         "bench wall time",
         report::secs(t_all.elapsed().as_secs_f64()),
     );
+    if let Some(e) = r.take_write_error() {
+        return Err(e);
+    }
     if r.goals.is_empty() {
         bail!("no goal was evaluated");
     }

@@ -27,12 +27,26 @@ impl Default for Limits {
     }
 }
 
-fn bad(path: &Path, section: &str, reason: String) -> Error {
-    Error::Malformed {
-        path: path.to_path_buf(),
-        section: section.to_string(),
-        offset: 0,
-        reason,
+/// Where the checked metadata is: in a file being read (its section starts at `offset`), or
+/// handed to the writer (not in any file yet).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum At {
+    Section(u64),
+    Writing,
+}
+
+fn bad_at(path: &Path, section: &str, at: At, reason: String) -> Error {
+    match at {
+        At::Section(offset) => Error::Malformed {
+            path: path.to_path_buf(),
+            section: section.to_string(),
+            offset,
+            reason,
+        },
+        At::Writing => Error::Invalid {
+            path: path.to_path_buf(),
+            reason: format!("refusing to write a package with invalid {section}: {reason}"),
+        },
     }
 }
 
@@ -50,13 +64,15 @@ pub fn chunk_slices(meta: &Metadata, k: usize) -> (usize, usize) {
     (z0, (z0 + cs).min(nz))
 }
 
-/// Check a metadata block for internal consistency.
+/// Check a metadata block handed to the writer for internal consistency.
 pub fn metadata(path: &Path, m: &Metadata) -> Result<()> {
-    metadata_with(path, m, &Limits::default())
+    metadata_with(path, m, &Limits::default(), At::Writing)
 }
 
-pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits) -> Result<()> {
+/// Check a metadata block; errors name the field and, for a file, the META section's offset.
+pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits, at: At) -> Result<()> {
     let s = "META";
+    let bad = |path: &Path, s: &str, reason: String| bad_at(path, s, at, reason);
     if m.frames == 0 {
         return Err(bad(path, s, "zero frames".into()));
     }
@@ -114,7 +130,7 @@ pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits) -> Resul
     if m.interval == 0 {
         return Err(bad(path, s, "leap interval 0".into()));
     }
-    channels(path, m)?;
+    channels(path, m, at)?;
     let t = &m.index_to_world;
     if t.iter().flatten().any(|v| !v.is_finite()) || t[3] != [0.0, 0.0, 0.0, 1.0] || det3(t) == 0.0
     {
@@ -166,9 +182,11 @@ pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits) -> Resul
 
 /// The channel rule (see [`ChannelKind`]): channel 0 is density, channel 1 attenuation; further
 /// channels are of other kinds, and a kind this version does not know must be ancillary. Every
-/// channel has 8 or 16 bits and a positive finite scale.
-fn channels(path: &Path, m: &Metadata) -> Result<()> {
+/// channel has 8 or 16 bits and a positive finite scale whose largest value `scale · qmax` is a
+/// finite f32; attenuation (a transmittance) reaches at most 1 ([`ATTENUATION_MAX`]).
+fn channels(path: &Path, m: &Metadata, at: At) -> Result<()> {
     let s = "META";
+    let bad = |path: &Path, s: &str, reason: String| bad_at(path, s, at, reason);
     let kinds: Vec<ChannelKind> = m.channels.iter().map(|c| c.kind).collect();
     if kinds.len() < 2 || kinds[..2] != [ChannelKind::Density, ChannelKind::Attenuation] {
         let names: Vec<String> = kinds.iter().map(|k| k.name()).collect();
@@ -216,12 +234,43 @@ fn channels(path: &Path, m: &Metadata) -> Result<()> {
             return Err(bad(
                 path,
                 s,
-                format!("channel {c} ({name}) scale {}", info.scale),
+                format!(
+                    "channel {c} ({name}) scale {} is not a positive finite number",
+                    info.scale
+                ),
+            ));
+        }
+        // The largest decoded value, computed as the reader does (f32).
+        let qmax = ((1u32 << info.bits) - 1) as f32;
+        let top = info.scale * qmax;
+        if !top.is_finite() {
+            return Err(bad(
+                path,
+                s,
+                format!(
+                    "channel {c} ({name}) scale {} times its top code {qmax} overflows f32",
+                    info.scale
+                ),
+            ));
+        }
+        if info.kind == ChannelKind::Attenuation && f64::from(top) > ATTENUATION_MAX {
+            return Err(bad(
+                path,
+                s,
+                format!(
+                    "channel {c} (attenuation) scale {} reaches {top} at code {qmax}; \
+                     attenuation is a transmittance in [0, 1]",
+                    info.scale
+                ),
             ));
         }
     }
     Ok(())
 }
+
+/// Largest value the attenuation channel's scale may reach at its top code: 1 plus room for
+/// f32 rounding of `1 / qmax`.
+pub const ATTENUATION_MAX: f64 = 1.0 + 1e-6;
 
 /// Determinant of the linear part of an affine map.
 fn det3(t: &[[f64; 4]; 4]) -> f64 {
@@ -233,5 +282,35 @@ fn det3(t: &[[f64; 4]; 4]) -> f64 {
 /// Check a transition table against the frame count `n` and interval `m`: the playback contract's
 /// [`crate::playback::check_table`], so that a package that opens is playable.
 pub fn transitions(path: &Path, t: &TransitionTable, n: usize, m: usize) -> Result<()> {
-    crate::playback::check_table(t, n, m).map_err(|e| bad(path, "TRAN", e.to_string()))
+    crate::playback::check_table(t, n, m)
+        .map_err(|e| bad_at(path, "transitions", At::Writing, e.to_string()))
+}
+
+/// The first way a distance matrix (row-major, `n`×`n`) breaks eq. 1's invariants: every entry
+/// finite and ≥ 0, symmetric (bitwise), exactly 0 on the diagonal. `(i, j, reason)`; O(n²).
+pub fn distance_matrix_fault(d: &[f64], n: usize) -> Option<(usize, usize, String)> {
+    for i in 0..n {
+        for j in 0..n {
+            let v = d[i * n + j];
+            if !(v.is_finite() && v >= 0.0) {
+                return Some((
+                    i,
+                    j,
+                    format!("D[{i}][{j}] = {v} is not a finite number >= 0"),
+                ));
+            }
+            if i == j && v != 0.0 {
+                return Some((i, j, format!("diagonal D[{i}][{i}] = {v} is not 0")));
+            }
+            let w = d[j * n + i];
+            if j > i && v.to_bits() != w.to_bits() {
+                return Some((
+                    i,
+                    j,
+                    format!("D[{i}][{j}] = {v} but D[{j}][{i}] = {w}: not symmetric"),
+                ));
+            }
+        }
+    }
+    None
 }

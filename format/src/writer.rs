@@ -277,6 +277,12 @@ impl PackageWriter {
                 ),
             ));
         }
+        if let Some((_, _, reason)) = validate::distance_matrix_fault(distances, n as usize) {
+            return Err(invalid(
+                &self.final_path,
+                format!("refusing to write distance matrix: {reason}"),
+            ));
+        }
         validate::transitions(
             &self.final_path,
             transitions,

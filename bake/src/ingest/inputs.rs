@@ -50,7 +50,10 @@ pub(super) fn not_a_file(p: &Path) -> Option<String> {
             "is {}, not a regular file: refusing to read it",
             cloudloop_cli::paths::kind_of(m.file_type())
         )),
-        Err(_) if p.symlink_metadata().is_ok_and(|m| m.file_type().is_symlink()) => {
+        Err(_)
+            if p.symlink_metadata()
+                .is_ok_and(|m| m.file_type().is_symlink()) =>
+        {
             Some("is a link to nothing (dangling symlink)".to_owned())
         }
         Err(e) => Some(format!("cannot be read: {e}")),

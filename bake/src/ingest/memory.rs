@@ -26,7 +26,11 @@ pub fn parse_bytes(s: &str) -> Option<u64> {
         (i, 't' | 'T') => (&s[..i], 40),
         _ => (s, 0),
     };
-    digits.trim().parse::<u64>().ok()?.checked_mul(1u64 << shift)
+    digits
+        .trim()
+        .parse::<u64>()
+        .ok()?
+        .checked_mul(1u64 << shift)
 }
 
 /// The memory limit and where it comes from: an explicit limit, else [`MEMORY_LIMIT_ENV`],

@@ -94,12 +94,8 @@ pub(super) fn assemble_vdb(
     let boxes: Vec<FrameBox> = owns
         .iter()
         .map(|o| {
-            o.as_ref().map(|o| {
-                (
-                    o.min,
-                    [0, 1, 2].map(|a| o.min[a] + o.dims[a] as i64 - 1),
-                )
-            })
+            o.as_ref()
+                .map(|o| (o.min, [0, 1, 2].map(|a| o.min[a] + o.dims[a] as i64 - 1)))
         })
         .collect();
     check_union_memory(paths, &boxes, (lo, hi), opts.memory_limit)?;

@@ -236,7 +236,12 @@ impl Parser<'_> {
         self.decode_limit(&ms)?;
         let meta = Metadata::decode(self.slice(&ms), minor)
             .map_err(|e| self.bad("META", ms.offset, format!("cannot decode metadata: {e}")))?;
-        validate::metadata_with(self.path, &meta, self.limits)?;
+        validate::metadata_with(
+            self.path,
+            &meta,
+            self.limits,
+            validate::At::Section(ms.offset),
+        )?;
         Ok(meta)
     }
 

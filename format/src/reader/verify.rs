@@ -75,6 +75,22 @@ impl Package {
                 });
             }
         }
+        // Eq. 1's invariants of the distance matrix (O(n²), hence here and not at open).
+        // Attenuation L in [0, 1] needs no pass: codes are unsigned and the scale check at open
+        // bounds the top code's value by 1.
+        let n = self.frames();
+        let d = self.distances();
+        if d.len() == n * n {
+            if let Some((i, j, reason)) = crate::validate::distance_matrix_fault(&d, n) {
+                let at = self.dist.offset + ((i * n + j) * 8) as u64;
+                rep.damage.push(Damage {
+                    what: "section DIST".into(),
+                    offset: at,
+                    end: at + 8,
+                    reason,
+                });
+            }
+        }
         let mut dec = Decoder::new().map_err(|source| Error::Io {
             path: self.path.clone(),
             action: "cannot create a zstd decoder",

@@ -51,9 +51,9 @@ use vdb_rs::{ParseError, VdbLevel, VdbReader};
 use super::guard::guarded;
 use super::values::{alloc_zeroed, check_voxels};
 use super::IngestError;
-use header::{to_f32, GridDesc, RootInfo};
 pub(super) use header::ValueWidth;
 pub(super) use header::{parse_descriptors, parse_root, Transform};
+use header::{to_f32, GridDesc, RootInfo};
 
 /// The only tree layout vdb-rs implements, for scalar floats and doubles.
 const FLOAT_TREE: &str = "Tree_float_5_4_3";
