@@ -881,6 +881,37 @@ fn vdb_double_grid_parse_errors_and_f32_range() {
 }
 
 #[test]
+fn vdb_corrupt_block_lengths_are_refused_before_vdb_rs_allocates() {
+    // A flipped bit in a Blosc block length of the committed fixture made vdb-rs ask for
+    // 549755813904 bytes, and the failed allocation aborted the process. Every block length
+    // field of the fixture, found by the walk's own error for the whole range of flips, now
+    // ends in a clean error naming the file (or, for bits that only change data, a result).
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(double_fixture()).unwrap();
+    let mut refused = 0;
+    for pos in (0..bytes.len()).step_by(61).chain([9993]) {
+        for bit in [0x80u8, 0x04] {
+            let mut b = bytes.clone();
+            b[pos] ^= bit;
+            let p = dir.path().join("flip.vdb");
+            std::fs::write(&p, &b).unwrap();
+            if let Err(e) = one(&p, "density") {
+                let m = e.to_string();
+                assert!(m.contains("flip.vdb"), "{pos}: {m}");
+                refused += usize::from(m.contains("corrupt block length"));
+            }
+        }
+    }
+    assert!(refused > 0);
+    let mut b = bytes.clone();
+    b[9993] ^= 0x80;
+    let p = dir.path().join("abort.vdb");
+    std::fs::write(&p, &b).unwrap();
+    let e = one(&p, "density").unwrap_err().to_string();
+    assert!(e.contains("corrupt block length"), "{e}");
+}
+
+#[test]
 fn vdb_union_box_beyond_memory_is_refused_before_allocating() {
     let dir = tempfile::tempdir().unwrap();
     // 12 frames of one voxel each, the last far away: a 601^3 union box.
@@ -988,7 +1019,8 @@ fn vdb_transforms_must_agree() {
 #[test]
 fn vdb_rs_panics_become_errors() {
     let dir = tempfile::tempdir().unwrap();
-    // A leaf block declaring 511 stored values instead of 512 trips an assert_eq! in vdb-rs.
+    // A leaf block declaring 511 stored values instead of 512 would trip an assert_eq! in
+    // vdb-rs; the block walk refuses it first, naming the block.
     let mut g = Grid::float("density");
     g.voxels = vec![([0, 0, 0], 1.0)];
     g.blosc_stored = true;
@@ -998,7 +1030,9 @@ fn vdb_rs_panics_become_errors() {
         Err(e @ IngestError::Vdb { .. }) => {
             let m = e.to_string();
             assert!(
-                m.contains("short.vdb") && m.contains("vdb-rs panicked"),
+                m.contains("short.vdb")
+                    && m.contains("leaf 0 data: corrupt block length")
+                    && m.contains("2044 stored bytes, the node needs 2048"),
                 "{m}"
             );
         }

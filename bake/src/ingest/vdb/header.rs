@@ -49,6 +49,10 @@ pub(in crate::ingest) struct GridDesc {
     pub offsets_at: usize,
     /// Offset just past the grid's metadata (where the transform starts).
     pub after_meta: usize,
+    /// Offset of the grid's leaf data blocks (behind the topology).
+    pub block_pos: u64,
+    /// The grid's compression flags (zip 0x1, active mask 0x2, blosc 0x4).
+    pub compression: u32,
     pub half: bool,
     pub file_bbox: Option<([i32; 3], [i32; 3])>,
     pub file_voxel_count: Option<i64>,
@@ -75,13 +79,13 @@ pub(in crate::ingest) enum ValueWidth {
 }
 
 /// Bounds-checked little-endian reader over the file bytes.
-struct Rd<'a> {
+pub(super) struct Rd<'a> {
     b: &'a [u8],
     pos: usize,
 }
 
 impl<'a> Rd<'a> {
-    fn at(b: &'a [u8], pos: u64) -> Result<Self, String> {
+    pub(super) fn at(b: &'a [u8], pos: u64) -> Result<Self, String> {
         if pos > b.len() as u64 {
             return Err(format!(
                 "offset {pos} points beyond the end of the file ({} bytes; truncated?)",
@@ -93,10 +97,13 @@ impl<'a> Rd<'a> {
             pos: pos as usize,
         })
     }
-    fn left(&self) -> usize {
+    pub(super) fn pos(&self) -> usize {
+        self.pos
+    }
+    pub(super) fn left(&self) -> usize {
         self.b.len() - self.pos
     }
-    fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], String> {
+    pub(super) fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], String> {
         if self.left() < n {
             return Err(format!(
                 "file ends inside {what} (offset {}, {n} bytes needed, {} left; truncated?)",
@@ -113,16 +120,16 @@ impl<'a> Rd<'a> {
         a.copy_from_slice(self.take(N, what)?);
         Ok(a)
     }
-    fn u8(&mut self, what: &str) -> Result<u8, String> {
+    pub(super) fn u8(&mut self, what: &str) -> Result<u8, String> {
         Ok(self.arr::<1>(what)?[0])
     }
-    fn u32(&mut self, what: &str) -> Result<u32, String> {
+    pub(super) fn u32(&mut self, what: &str) -> Result<u32, String> {
         Ok(u32::from_le_bytes(self.arr(what)?))
     }
     fn i32(&mut self, what: &str) -> Result<i32, String> {
         Ok(i32::from_le_bytes(self.arr(what)?))
     }
-    fn u64(&mut self, what: &str) -> Result<u64, String> {
+    pub(super) fn u64(&mut self, what: &str) -> Result<u64, String> {
         Ok(u64::from_le_bytes(self.arr(what)?))
     }
     fn f32(&mut self, what: &str) -> Result<f32, String> {
@@ -261,6 +268,8 @@ pub(in crate::ingest) fn parse_descriptors(b: &[u8]) -> Result<Vec<GridDesc>, St
             instance_parent,
             offsets_at,
             after_meta: g.pos,
+            block_pos,
+            compression,
             half: meta.half,
             file_bbox,
             file_voxel_count: meta.voxel_count,

@@ -35,12 +35,18 @@
 //! * Only the `UniformScaleMap`, `UniformScaleTranslateMap` and `ScaleTranslateMap` transforms
 //!   are supported by vdb-rs; others are refused before vdb-rs would panic on them.
 //!
-//! What remains out of our hands: a corrupt *compressed block* (length fields inside leaf data)
-//! reaches vdb-rs's allocation and the Blosc C decoder. Truncation is safe (reads fail first).
+//! * It sizes allocations from the byte counts of compressed blocks and from Blosc headers; a
+//!   corrupt count makes the allocation fail, which aborts the process (no guard catches it).
+//!   `blocks` walks the topology and leaf data first and checks every such count against the
+//!   file and the node it belongs to.
+//!
+//! What remains out of our hands: corrupt *compressed bytes* inside a block of the right size
+//! reach the Blosc C decoder and zlib (which report errors; the sizes are checked).
 //!
 //! The header parse lives in `header` (no vdb-rs there); this file is the only caller of
 //! vdb-rs, and every call goes through [`super::guard::guarded`].
 
+mod blocks;
 mod header;
 
 use std::io::Cursor;
@@ -353,6 +359,8 @@ pub(super) fn read_scalar_grid(
             background: root.background,
         });
     }
+
+    blocks::check_blocks(bytes, desc, &root, width).map_err(vdb_err)?;
 
     let read = match width {
         ValueWidth::F32 => guarded("vdb-rs", || -> Result<_, IngestError> {
