@@ -927,7 +927,7 @@ fn vdb_union_box_beyond_memory_is_refused_before_allocating() {
         ..IngestOptions::default()
     };
     match load_sequence(&paths, &opts) {
-        Err(e @ IngestError::UnionTooLarge { .. }) => {
+        Err(e @ IngestError::UnionTooLarge(_)) => {
             let m = e.to_string();
             assert!(m.contains("[0, 0, 0]..[600, 600, 600]"), "{m}");
             assert!(m.contains("601x601x601 voxels, 12 frames"), "{m}");

@@ -182,24 +182,31 @@ pub enum IngestError {
     )]
     BadMemoryLimit { value: String },
     /// The dense sequence over the VDB union box would need more memory than there is.
-    #[error(
-        "the union of the frames' active boxes {union_min:?}..{union_max:?} ({}x{}x{} voxels, \
-         {frames} frames) needs about {needed} bytes ({frames} x {} voxels x 4 bytes, plus the \
-         bake's working set), but {available_what} is {available} bytes; {} stretches the box \
-         most (its active box {stretch_min:?}..{stretch_max:?}; without it the box is {} voxels)",
-        dims[0], dims[1], dims[2], dims[0] * dims[1] * dims[2], stretcher.display(), without
-    )]
-    UnionTooLarge {
-        union_min: [i64; 3],
-        union_max: [i64; 3],
-        dims: [u64; 3],
-        frames: usize,
-        needed: u64,
-        available: u64,
-        available_what: String,
-        stretcher: PathBuf,
-        stretch_min: [i64; 3],
-        stretch_max: [i64; 3],
-        without: u64,
-    },
+    #[error("{0}")]
+    UnionTooLarge(Box<UnionTooLarge>),
+}
+
+/// Details of [`IngestError::UnionTooLarge`]: the union box (inclusive index corners), its
+/// extent, the frame count, the bytes needed and available (and what the limit is), and the
+/// frame whose removal shrinks the box most, with its own box and the box without it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the union of the frames' active boxes {union_min:?}..{union_max:?} ({}x{}x{} voxels, \
+     {frames} frames) needs about {needed} bytes ({frames} x {} voxels x 4 bytes, plus the \
+     bake's working set), but {available_what} is {available} bytes; {} stretches the box \
+     most (its active box {stretch_min:?}..{stretch_max:?}; without it the box is {} voxels)",
+    dims[0], dims[1], dims[2], dims[0] * dims[1] * dims[2], stretcher.display(), without
+)]
+pub struct UnionTooLarge {
+    pub union_min: [i64; 3],
+    pub union_max: [i64; 3],
+    pub dims: [u64; 3],
+    pub frames: usize,
+    pub needed: u64,
+    pub available: u64,
+    pub available_what: String,
+    pub stretcher: PathBuf,
+    pub stretch_min: [i64; 3],
+    pub stretch_max: [i64; 3],
+    pub without: u64,
 }

@@ -4,6 +4,7 @@
 
 use std::path::PathBuf;
 
+use super::error::UnionTooLarge;
 use super::IngestError;
 
 /// Environment variable that replaces the machine's available memory as the limit (bytes, or
@@ -116,7 +117,7 @@ pub(super) fn check_union_memory(
         .min_by_key(|&(_, v)| v)
         .unwrap_or((0, voxels));
     let (stretch_min, stretch_max) = boxes[best].unwrap_or(union);
-    Err(IngestError::UnionTooLarge {
+    Err(IngestError::UnionTooLarge(Box::new(UnionTooLarge {
         union_min: union.0,
         union_max: union.1,
         dims: [0, 1, 2].map(|a| (union.1[a] - union.0[a] + 1) as u64),
@@ -128,7 +129,7 @@ pub(super) fn check_union_memory(
         stretch_min,
         stretch_max,
         without,
-    })
+    })))
 }
 
 #[cfg(test)]

@@ -55,7 +55,7 @@ use std::path::{Path, PathBuf};
 use cloudloop_format::SourceInfo;
 use rayon::prelude::*;
 
-pub use error::IngestError;
+pub use error::{IngestError, UnionTooLarge};
 pub use inputs::{expand_inputs, sort_natural, InputKind, FRAME_EXTENSIONS};
 pub use memory::{parse_bytes, BAKE_WORKING_BYTES_PER_VOXEL, MEMORY_LIMIT_ENV};
 use values::validate_values;
