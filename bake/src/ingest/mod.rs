@@ -36,8 +36,9 @@
 //! Code map: `inputs` (paths, folders, globs → ordered frame files), `npy`, `raw` and `vdb` (one
 //! decoder per kind; `vdb` is the only caller of vdb-rs), `guard` (the panic boundary around
 //! vdb-rs and npyz), `values` (per-frame validation and clamping), `union` (VDB frames aligned on
-//! the union of their active boxes), `error` ([`IngestError`]), and here the options, the
-//! [`Sequence`] and [`load_sequence`], which runs them.
+//! the union of their active boxes), `memory` (the union box's memory estimate and limit), `error`
+//! ([`IngestError`]), and here the options, the [`Sequence`] and [`load_sequence`], which runs
+//! them.
 
 mod error;
 mod guard;

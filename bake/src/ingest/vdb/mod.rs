@@ -43,8 +43,9 @@
 //! What remains out of our hands: corrupt *compressed bytes* inside a block of the right size
 //! reach the Blosc C decoder and zlib (which report errors; the sizes are checked).
 //!
-//! The header parse lives in `header` (no vdb-rs there); this file is the only caller of
-//! vdb-rs, and every call goes through [`super::guard::guarded`].
+//! The header parse lives in `header` and the block-length walk in `blocks` (no vdb-rs in
+//! either); this file is the only caller of vdb-rs, and every call goes through
+//! [`super::guard::guarded`].
 
 mod blocks;
 mod header;
