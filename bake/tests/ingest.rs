@@ -856,6 +856,14 @@ fn vdb_double_grid_parse_errors_and_f32_range() {
     let p = dir.path().join("big_tile.vdb");
     std::fs::write(&p, &big).unwrap();
     assert_eq!(one(&p, "density").unwrap().dims, [27, 8, 9]);
+    // Made active (the flag byte after the value), it is data beyond the f32 range.
+    big[at7 + 8] = 1;
+    std::fs::write(&p, &big).unwrap();
+    let e = one(&p, "density").unwrap_err().to_string();
+    assert!(
+        e.contains("big_tile.vdb") && e.contains("root tile value 1e300 is beyond the f32 range"),
+        "{e}"
+    );
     // The root header: buffer count 1 (u32), background 0 (f64), 1 tile, 2 children (u32).
     let mut header = 1u32.to_le_bytes().to_vec();
     header.extend(0f64.to_le_bytes());
