@@ -1191,6 +1191,15 @@ fn npy_errors_name_the_file() {
     let le32: Vec<u8> = ramp().iter().flat_map(|x| x.to_le_bytes()).collect();
     let d = IngestOptions::default();
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "huge.npy",
+            {
+                let mut b = npy_bytes("<f4", true, &[4294967296, 4294967296, 4294967296], &[]);
+                b.extend([0u8; 16]);
+                b
+            },
+            "more elements than fit in 64 bits",
+        ),
         ("flat.npy", npy_bytes("<f4", false, &[24], &le32), "3-D"),
         (
             "int.npy",

@@ -41,7 +41,37 @@ fn check_preheader(bytes: &[u8]) -> Result<(), String> {
             bytes.len()
         ));
     }
-    Ok(())
+    check_shape_product(&bytes[start..start + len])
+}
+
+/// npyz multiplies the shape's entries unchecked (a panic in debug builds, a wrapped count in
+/// release): refuse a shape whose element count does not fit in 64 bits first. Only a shape
+/// that parses as a tuple of integers is checked; anything else is left to npyz.
+fn check_shape_product(header: &[u8]) -> Result<(), String> {
+    let text = String::from_utf8_lossy(header);
+    let Some(at) = text.find("'shape'") else {
+        return Ok(());
+    };
+    let rest = &text[at..];
+    let (Some(open), Some(close)) = (rest.find('('), rest.find(')')) else {
+        return Ok(());
+    };
+    if close < open {
+        return Ok(());
+    }
+    let inner = &rest[open + 1..close];
+    let dims: Option<Vec<u64>> = inner
+        .split(',')
+        .map(str::trim)
+        .filter(|t| !t.is_empty())
+        .map(|t| t.trim_end_matches('L').parse::<u64>().ok())
+        .collect();
+    match dims {
+        Some(d) if d.iter().try_fold(1u64, |a, &x| a.checked_mul(x)).is_none() => Err(format!(
+            "shape ({inner}) has more elements than fit in 64 bits"
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// Decodes a 3-D `.npy` array of f2/f4/f8/u1 (u1 mapped to `v / 255`) into `(dims, data)`.
