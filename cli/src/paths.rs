@@ -20,7 +20,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use cloudloop_format::atomic::{kind_of, same_file};
+pub use cloudloop_format::atomic::kind_of;
+use cloudloop_format::atomic::same_file;
 
 use crate::Usage;
 

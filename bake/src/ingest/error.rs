@@ -53,7 +53,7 @@ pub enum IngestError {
     },
     /// The requested grid does not hold scalar floats (e.g. `Tree_vec3s_5_4_3` velocity).
     #[error(
-        "{}: grid '{grid}' has type '{type_name}', but a scalar float grid (Tree_float_5_4_3) is needed",
+        "{}: grid '{grid}' has type '{type_name}', but a scalar float grid (Tree_float_5_4_3, or Tree_double_5_4_3 read as f32) is needed",
         path.display()
     )]
     NotFloatGrid {
@@ -154,9 +154,59 @@ pub enum IngestError {
         dims: [u64; 3],
     },
     /// An npy array or raw spec with a zero-length axis.
-    #[error("{}: volume {dims:?} has a zero-length axis", path.display())]
+    #[error(
+        "{}: volume {dims:?} (x, y, z) has a zero-length axis: every dimension must be at least 1",
+        path.display()
+    )]
     EmptyVolume { path: PathBuf, dims: [usize; 3] },
     /// Allocating a dense frame failed.
     #[error("{}: cannot allocate {bytes} bytes for a dense frame", path.display())]
     OutOfMemory { path: PathBuf, bytes: u64 },
+    /// A VDB grid whose background (the value of every inactive voxel, out to infinity) is not
+    /// 0: a density that does not fall to 0 outside the active voxels has no bounded box.
+    #[error(
+        "{}: grid '{grid}' has background value {background}, but a density grid's inactive \
+         voxels must be 0 (a non-zero background fills all space outside the active voxels); \
+         re-export the grid with background 0",
+        path.display()
+    )]
+    NonZeroBackground {
+        path: PathBuf,
+        grid: String,
+        background: f32,
+    },
+    /// The memory-limit environment variable is not a byte count.
+    #[error(
+        "{}={value:?} is not a byte count (digits with an optional K, M, G or T suffix)",
+        super::memory::MEMORY_LIMIT_ENV
+    )]
+    BadMemoryLimit { value: String },
+    /// The dense sequence over the VDB union box would need more memory than there is.
+    #[error("{0}")]
+    UnionTooLarge(Box<UnionTooLarge>),
+}
+
+/// Details of [`IngestError::UnionTooLarge`]: the union box (inclusive index corners), its
+/// extent, the frame count, the bytes needed and available (and what the limit is), and the
+/// frame whose removal shrinks the box most, with its own box and the box without it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the union of the frames' active boxes {union_min:?}..{union_max:?} ({}x{}x{} voxels, \
+     {frames} frames) needs about {needed} bytes ({frames} x {} voxels x 4 bytes, plus the \
+     bake's working set), but {available_what} is {available} bytes; {} stretches the box \
+     most (its active box {stretch_min:?}..{stretch_max:?}; without it the box is {} voxels)",
+    dims[0], dims[1], dims[2], dims[0] * dims[1] * dims[2], stretcher.display(), without
+)]
+pub struct UnionTooLarge {
+    pub union_min: [i64; 3],
+    pub union_max: [i64; 3],
+    pub dims: [u64; 3],
+    pub frames: usize,
+    pub needed: u64,
+    pub available: u64,
+    pub available_what: String,
+    pub stretcher: PathBuf,
+    pub stretch_min: [i64; 3],
+    pub stretch_max: [i64; 3],
+    pub without: u64,
 }

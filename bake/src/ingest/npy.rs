@@ -1,8 +1,8 @@
 //! NumPy `.npy` frames via npyz.
 //!
-//! Axis convention (see the module docs of `ingest`): C order means shape `(nz, ny, nx)` and
-//! `arr[z][y][x]`; Fortran order means shape `(nx, ny, nz)` with the first axis fastest. Either
-//! way the stored element order is x fastest, so elements are taken in file order.
+//! Axis convention (see the module docs of `ingest`): shape `(nz, ny, nx)` and `arr[z][y][x]`
+//! as `np.load` returns it. C order stores x fastest, our layout, so elements are taken in file
+//! order; Fortran order stores z fastest and is transposed into our layout after decoding.
 
 use std::path::Path;
 
@@ -41,7 +41,37 @@ fn check_preheader(bytes: &[u8]) -> Result<(), String> {
             bytes.len()
         ));
     }
-    Ok(())
+    check_shape_product(&bytes[start..start + len])
+}
+
+/// npyz multiplies the shape's entries unchecked (a panic in debug builds, a wrapped count in
+/// release): refuse a shape whose element count does not fit in 64 bits first. Only a shape
+/// that parses as a tuple of integers is checked; anything else is left to npyz.
+fn check_shape_product(header: &[u8]) -> Result<(), String> {
+    let text = String::from_utf8_lossy(header);
+    let Some(at) = text.find("'shape'") else {
+        return Ok(());
+    };
+    let rest = &text[at..];
+    let (Some(open), Some(close)) = (rest.find('('), rest.find(')')) else {
+        return Ok(());
+    };
+    if close < open {
+        return Ok(());
+    }
+    let inner = &rest[open + 1..close];
+    let dims: Option<Vec<u64>> = inner
+        .split(',')
+        .map(str::trim)
+        .filter(|t| !t.is_empty())
+        .map(|t| t.trim_end_matches('L').parse::<u64>().ok())
+        .collect();
+    match dims {
+        Some(d) if d.iter().try_fold(1u64, |a, &x| a.checked_mul(x)).is_none() => Err(format!(
+            "shape ({inner}) has more elements than fit in 64 bits"
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// Decodes a 3-D `.npy` array of f2/f4/f8/u1 (u1 mapped to `v / 255`) into `(dims, data)`.
@@ -62,10 +92,8 @@ pub(super) fn decode(path: &Path, bytes: &[u8]) -> Result<([usize; 3], Vec<f32>)
             "expected a 3-D array, got shape {shape:?}"
         )));
     };
-    let dims64 = match header.order() {
-        Order::C => [c, b, a],
-        Order::Fortran => [a, b, c],
-    };
+    let fortran = header.order() == Order::Fortran;
+    let dims64 = [c, b, a];
     let n = check_voxels(path, "the array", dims64)?;
     let dims = dims64.map(|d| d as usize);
 
@@ -108,7 +136,24 @@ pub(super) fn decode(path: &Path, bytes: &[u8]) -> Result<([usize; 3], Vec<f32>)
         Elem::F64 => convert(file, n, |v: f64| v as f32).map_err(read_err)?,
         Elem::U8 => convert(file, n, |v: u8| f32::from(v) / 255.0).map_err(read_err)?,
     };
+    if fortran {
+        return Ok((dims, from_fortran(&data, dims, path)?));
+    }
     Ok((dims, data))
+}
+
+/// Fortran order (z fastest: element `z + nz * (y + ny * x)`) → our x-fastest layout.
+fn from_fortran(data: &[f32], dims: [usize; 3], path: &Path) -> Result<Vec<f32>, IngestError> {
+    let [nx, ny, nz] = dims;
+    let mut out = super::values::alloc_zeroed(data.len(), path)?;
+    for (x, plane) in data.chunks_exact(ny * nz).enumerate() {
+        for (y, column) in plane.chunks_exact(nz).enumerate() {
+            for (z, &v) in column.iter().enumerate() {
+                out[x + nx * (y + ny * z)] = v;
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Reads `n` elements of `T` and converts each to f32 without an intermediate buffer.

@@ -45,8 +45,14 @@ pub(in crate::ingest) struct GridDesc {
     pub name: String,
     pub type_name: String,
     pub instance_parent: String,
+    /// Offset of the descriptor's three u64 offsets (grid, blocks, end) in the file header.
+    pub offsets_at: usize,
     /// Offset just past the grid's metadata (where the transform starts).
     pub after_meta: usize,
+    /// Offset of the grid's leaf data blocks (behind the topology).
+    pub block_pos: u64,
+    /// The grid's compression flags (zip 0x1, active mask 0x2, blosc 0x4).
+    pub compression: u32,
     pub half: bool,
     pub file_bbox: Option<([i32; 3], [i32; 3])>,
     pub file_voxel_count: Option<i64>,
@@ -60,16 +66,26 @@ pub(in crate::ingest) struct RootInfo {
     /// Active root tiles: (minimum corner, value).
     pub active_tiles: Vec<([i32; 3], f32)>,
     pub children: u32,
+    /// Byte range of the root header from its buffer count to the end of its tiles (the
+    /// children follow).
+    pub header_span: (usize, usize),
+}
+
+/// Width of a scalar grid's values in the file: 4 (`float`) or 8 (`double`, converted to f32).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(in crate::ingest) enum ValueWidth {
+    F32,
+    F64,
 }
 
 /// Bounds-checked little-endian reader over the file bytes.
-struct Rd<'a> {
+pub(super) struct Rd<'a> {
     b: &'a [u8],
     pos: usize,
 }
 
 impl<'a> Rd<'a> {
-    fn at(b: &'a [u8], pos: u64) -> Result<Self, String> {
+    pub(super) fn at(b: &'a [u8], pos: u64) -> Result<Self, String> {
         if pos > b.len() as u64 {
             return Err(format!(
                 "offset {pos} points beyond the end of the file ({} bytes; truncated?)",
@@ -81,10 +97,13 @@ impl<'a> Rd<'a> {
             pos: pos as usize,
         })
     }
-    fn left(&self) -> usize {
+    pub(super) fn pos(&self) -> usize {
+        self.pos
+    }
+    pub(super) fn left(&self) -> usize {
         self.b.len() - self.pos
     }
-    fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], String> {
+    pub(super) fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], String> {
         if self.left() < n {
             return Err(format!(
                 "file ends inside {what} (offset {}, {n} bytes needed, {} left; truncated?)",
@@ -101,20 +120,27 @@ impl<'a> Rd<'a> {
         a.copy_from_slice(self.take(N, what)?);
         Ok(a)
     }
-    fn u8(&mut self, what: &str) -> Result<u8, String> {
+    pub(super) fn u8(&mut self, what: &str) -> Result<u8, String> {
         Ok(self.arr::<1>(what)?[0])
     }
-    fn u32(&mut self, what: &str) -> Result<u32, String> {
+    pub(super) fn u32(&mut self, what: &str) -> Result<u32, String> {
         Ok(u32::from_le_bytes(self.arr(what)?))
     }
     fn i32(&mut self, what: &str) -> Result<i32, String> {
         Ok(i32::from_le_bytes(self.arr(what)?))
     }
-    fn u64(&mut self, what: &str) -> Result<u64, String> {
+    pub(super) fn u64(&mut self, what: &str) -> Result<u64, String> {
         Ok(u64::from_le_bytes(self.arr(what)?))
     }
     fn f32(&mut self, what: &str) -> Result<f32, String> {
         Ok(f32::from_le_bytes(self.arr(what)?))
+    }
+    /// A scalar value of the given width, as f64 (exact for both).
+    fn value(&mut self, width: ValueWidth, what: &str) -> Result<f64, String> {
+        Ok(match width {
+            ValueWidth::F32 => f64::from(self.f32(what)?),
+            ValueWidth::F64 => f64::from_le_bytes(self.arr(what)?),
+        })
     }
     fn vec3d(&mut self, what: &str) -> Result<[f64; 3], String> {
         let mut v = [0.0; 3];
@@ -209,6 +235,7 @@ pub(in crate::ingest) fn parse_descriptors(b: &[u8]) -> Result<Vec<GridDesc>, St
         let name = r.string(&what)?;
         let type_name = r.string(&what)?;
         let instance_parent = r.string(&what)?;
+        let offsets_at = r.pos;
         let grid_pos = r.u64(&what)?;
         let block_pos = r.u64(&what)?;
         let end_pos = r.u64(&what)?;
@@ -239,7 +266,10 @@ pub(in crate::ingest) fn parse_descriptors(b: &[u8]) -> Result<Vec<GridDesc>, St
             name,
             type_name,
             instance_parent,
+            offsets_at,
             after_meta: g.pos,
+            block_pos,
+            compression,
             half: meta.half,
             file_bbox,
             file_voxel_count: meta.voxel_count,
@@ -249,8 +279,24 @@ pub(in crate::ingest) fn parse_descriptors(b: &[u8]) -> Result<Vec<GridDesc>, St
     Ok(grids)
 }
 
-/// Parses a grid's transform and root-node header (background, root tiles, child count).
-pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInfo, String> {
+/// Converts a value read as f64 to the f32 we compute in, refusing one beyond the f32 range
+/// (a finite double that would become infinite).
+pub(in crate::ingest) fn to_f32(v: f64) -> Result<f32, f64> {
+    let f = v as f32;
+    if v.is_finite() && !f.is_finite() {
+        Err(v)
+    } else {
+        Ok(f)
+    }
+}
+
+/// Parses a grid's transform and root-node header (background, root tiles, child count), with
+/// values `width` bytes wide.
+pub(in crate::ingest) fn parse_root(
+    b: &[u8],
+    desc: &GridDesc,
+    width: ValueWidth,
+) -> Result<RootInfo, String> {
     let mut r = Rd::at(b, desc.after_meta as u64)?;
     let what = format!("grid '{}' transform", desc.name);
     let map = r.string(&what)?;
@@ -289,6 +335,7 @@ pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInf
         ));
     }
     let what = format!("grid '{}' root node", desc.name);
+    let header_start = r.pos;
     let buffers = r.u32(&what)?;
     if buffers != 1 {
         return Err(format!(
@@ -296,11 +343,24 @@ pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInf
             desc.name
         ));
     }
-    let background = r.f32(&what)?;
+    let range = |v: f64, what: &str| {
+        to_f32(v).map_err(|v| {
+            format!(
+                "grid '{}': {what} {v:e} is beyond the f32 range (largest {:e})",
+                desc.name,
+                f32::MAX
+            )
+        })
+    };
+    let background = range(r.value(width, &what)?, "background value")?;
     let tiles = r.u32(&what)?;
     let children = r.u32(&what)?;
-    // A tile is 3 x i32 + f32 + u8 = 17 bytes.
-    if (tiles as usize).saturating_mul(17) > r.left() {
+    // A tile is 3 x i32 + value + u8 = 17 or 21 bytes.
+    let tile_bytes = match width {
+        ValueWidth::F32 => 17,
+        ValueWidth::F64 => 21,
+    };
+    if (tiles as usize).saturating_mul(tile_bytes) > r.left() {
         return Err(format!(
             "grid '{}': {tiles} root tiles do not fit in the file (truncated?)",
             desc.name
@@ -309,9 +369,9 @@ pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInf
     let mut active_tiles = Vec::new();
     for _ in 0..tiles {
         let origin = r.vec3i(&what)?;
-        let value = r.f32(&what)?;
+        let value = r.value(width, &what)?;
         if r.u8(&what)? != 0 {
-            active_tiles.push((origin, value));
+            active_tiles.push((origin, range(value, "root tile value")?));
         }
     }
     Ok(RootInfo {
@@ -323,5 +383,6 @@ pub(in crate::ingest) fn parse_root(b: &[u8], desc: &GridDesc) -> Result<RootInf
         background,
         active_tiles,
         children,
+        header_span: (header_start, r.pos),
     })
 }
