@@ -56,7 +56,7 @@ use std::io::Write;
 use flate2::write::ZlibEncoder;
 use rayon::prelude::*;
 
-use crate::sparse::{active_bbox, build_leaves, child_offset, node_origin, Leaf};
+use crate::sparse::{active_bbox, build_leaves, child_offset, node_origin, runs, Leaf};
 use crate::{Error, Frame, GridTransform, VdbCodec, VdbOptions, DENSITY_GRID, TRANSMITTANCE_GRID};
 
 /// `OPENVDB_MAGIC` (version.h).
@@ -229,19 +229,6 @@ fn write_grid(
     for (k, p) in [grid_pos, block_pos, end_pos].into_iter().enumerate() {
         out[pos_at + 8 * k..pos_at + 8 * k + 8].copy_from_slice(&(p as i64).to_le_bytes());
     }
-}
-
-/// Consecutive runs of `leaves` (in tree order) that share the node of `log2_total` voxels.
-fn runs(leaves: &[Leaf], log2_total: u32) -> Vec<std::ops::Range<usize>> {
-    let mut out: Vec<std::ops::Range<usize>> = Vec::new();
-    for (i, l) in leaves.iter().enumerate() {
-        let key = node_origin(l.origin, log2_total);
-        match out.last_mut() {
-            Some(r) if node_origin(leaves[r.start].origin, log2_total) == key => r.end = i + 1,
-            _ => out.push(i..i + 1),
-        }
-    }
-    out
 }
 
 /// An internal node's masks and its tile values (no active tiles; every inactive tile is the

@@ -59,6 +59,20 @@ pub(crate) fn tree_order(o: [i32; 3]) -> ([i32; 3], usize, usize) {
     )
 }
 
+/// Consecutive runs of `leaves` (in tree order) that share the node of `log2_total` voxels
+/// (7: lower nodes, 12: upper nodes).
+pub(crate) fn runs(leaves: &[Leaf], log2_total: u32) -> Vec<std::ops::Range<usize>> {
+    let mut out: Vec<std::ops::Range<usize>> = Vec::new();
+    for (i, l) in leaves.iter().enumerate() {
+        let key = node_origin(l.origin, log2_total);
+        match out.last_mut() {
+            Some(r) if node_origin(leaves[r.start].origin, log2_total) == key => r.end = i + 1,
+            _ => out.push(i..i + 1),
+        }
+    }
+    out
+}
+
 /// The active bounding box and count of a leaf list: `(min, max, count)`; `None` when empty.
 pub(crate) fn active_bbox(leaves: &[Leaf]) -> Option<([i32; 3], [i32; 3], u64)> {
     let mut lo = [i32::MAX; 3];

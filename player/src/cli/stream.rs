@@ -6,9 +6,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use cloudloop_cli::npy::{write_npy, zyx};
-use cloudloop_cli::{write_file, OutputFile};
+use cloudloop_cli::OutputFile;
 use cloudloop_player::{BlendMode, FrameView, Player, PlayerOptions};
+
+use super::frames::{FrameFiles, OutFormat, VdbArgs};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BlendArg {
@@ -25,14 +26,6 @@ impl From<BlendArg> for BlendMode {
             BlendArg::Exact => BlendMode::Exact,
         }
     }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum OutFormat {
-    /// float32 .npy, dequantized, shape (nz, ny, nx).
-    Npy,
-    /// The quantized bytes as stored (little-endian u16 for 16-bit channels).
-    Raw,
 }
 
 #[derive(Debug, clap::Args)]
@@ -60,6 +53,8 @@ pub struct StreamArgs {
     /// File format for --out.
     #[arg(long, value_enum, default_value_t = OutFormat::Npy, requires = "out")]
     pub format: OutFormat,
+    #[command(flatten)]
+    pub vdb: VdbArgs,
     /// Write raw quantized frames (density plane, then attenuation plane) to stdout.
     #[arg(long)]
     pub stdout: bool,
@@ -73,8 +68,7 @@ pub struct StreamArgs {
 
 struct Outputs {
     trace: Option<OutputFile>,
-    dir: Option<(PathBuf, OutFormat)>,
-    f32buf: Vec<f32>,
+    files: Option<FrameFiles>,
 }
 
 impl Outputs {
@@ -85,30 +79,8 @@ impl Outputs {
                 .and_then(|()| w.write_all(b"\n"));
             written.with_context(|| format!("cannot write {}", w.path().display()))?;
         }
-        if let Some((dir, format)) = &self.dir {
-            let l = f.spec.frame;
-            match format {
-                OutFormat::Npy => {
-                    let shape = zyx(f.dims);
-                    self.f32buf.resize(f.voxels(), 0.0);
-                    f.density_f32(&mut self.f32buf)?;
-                    write_npy(
-                        dir.join(format!("density_{l:06}.npy")),
-                        &shape,
-                        &self.f32buf,
-                    )?;
-                    f.attenuation_f32(&mut self.f32buf)?;
-                    write_npy(
-                        dir.join(format!("attenuation_{l:06}.npy")),
-                        &shape,
-                        &self.f32buf,
-                    )?;
-                }
-                OutFormat::Raw => {
-                    write_file(dir.join(format!("density_{l:06}.raw")), f.density)?;
-                    write_file(dir.join(format!("attenuation_{l:06}.raw")), f.attenuation)?;
-                }
-            }
+        if let Some(files) = &mut self.files {
+            files.write(f)?;
         }
         Ok(())
     }
@@ -134,14 +106,12 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
         );
     }
     let trace = a.trace.as_ref().map(OutputFile::create).transpose()?;
-    if let Some(dir) = &a.out {
-        cloudloop_cli::create_dir_all(dir)?;
-    }
-    let mut out = Outputs {
-        trace,
-        dir: a.out.clone().map(|d| (d, a.format)),
-        f32buf: Vec::new(),
-    };
+    let files = a
+        .out
+        .as_deref()
+        .map(|dir| FrameFiles::create(dir, a.format, &a.vdb, &a.package, player.package().meta()))
+        .transpose()?;
+    let mut out = Outputs { trace, files };
     let stdout = std::io::stdout();
     let mut so = stdout.lock();
     let t0 = Instant::now();

@@ -1,0 +1,268 @@
+//! Files written by this crate, read back by the reference implementation: `pyopenvdb`
+//! (Debian `python3-openvdb`), `vdb_print` (`libopenvdb-tools`), `nanovdb_validate`,
+//! `nanovdb_print` and `nanovdb_convert` (`libnanovdb-tools`). `.ci/run` installs them; a
+//! missing tool fails the test with the package to install.
+//!
+//! Every value is checked: `tools/check_vdb.py` compares each grid of a `.vdb` with the dense
+//! frame, and a `.nvdb` is converted back to `.vdb` by `nanovdb_convert` and checked the same way.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use cloudloop_vdbout::{write_nvdb, write_vdb, Frame, VdbCodec, VdbOptions};
+
+struct Case {
+    name: &'static str,
+    dims: [usize; 3],
+    origin: [i32; 3],
+    scale: [f64; 3],
+    translation: [f64; 3],
+    /// Density at package voxel (x, y, z); ≤ 0 is inactive.
+    density: fn(usize, usize, usize) -> f32,
+}
+
+fn cases() -> Vec<Case> {
+    vec![
+        Case {
+            name: "sphere",
+            dims: [40, 30, 20],
+            origin: [-5, 3, 100],
+            scale: [0.5; 3],
+            translation: [1.0, 0.0, -2.0],
+            density: |x, y, z| {
+                let r2 = ((x as f32 - 20.0).powi(2)
+                    + (y as f32 - 15.0).powi(2)
+                    + (z as f32 - 10.0).powi(2))
+                    / 81.0;
+                (1.0 - r2).max(0.0)
+            },
+        },
+        Case {
+            // Spans two upper nodes in x and z (boundaries at x = -4096, z = 4096) with a
+            // non-uniform scale: checks root order and the ScaleTranslateMap.
+            name: "straddle",
+            dims: [21, 9, 13],
+            origin: [-4106, -4, 4090],
+            scale: [0.25, 0.5, 2.0],
+            translation: [-3.0, 7.5, 0.125],
+            density: |x, y, z| {
+                if (x * 7 + y * 3 + z * 5) % 4 == 0 {
+                    0.0
+                } else {
+                    ((x + 2 * y + 3 * z) % 17) as f32 / 16.0 + 1e-3
+                }
+            },
+        },
+        Case {
+            // Fully active leaves, aligned: no inactive voxel in any leaf.
+            name: "full",
+            dims: [16, 8, 8],
+            origin: [0, 0, 0],
+            scale: [1.0; 3],
+            translation: [0.0; 3],
+            density: |x, y, z| 0.25 + (x + y + z) as f32 * 0.01,
+        },
+        Case {
+            name: "empty",
+            dims: [8, 8, 8],
+            origin: [3, 3, 3],
+            scale: [1.0; 3],
+            translation: [0.0; 3],
+            density: |_, _, _| 0.0,
+        },
+    ]
+}
+
+fn tool(name: &str, package: &str) -> PathBuf {
+    let p = Path::new("/usr/bin").join(name);
+    assert!(
+        p.exists(),
+        "{} is missing: install the Debian package {package} (.ci/run does)",
+        p.display()
+    );
+    p
+}
+
+fn run(cmd: &mut Command) -> String {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed ({}):\n{text}",
+        out.status
+    );
+    text
+}
+
+fn write_f32(path: &Path, v: &[f32]) {
+    let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+    std::fs::write(path, bytes).unwrap();
+}
+
+fn checker() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/check_vdb.py")
+}
+
+#[test]
+fn reference_tools_read_every_grid_and_value() {
+    let python = tool("python3", "python3");
+    let vdb_print = tool("vdb_print", "libopenvdb-tools");
+    let validate = tool("nanovdb_validate", "libnanovdb-tools");
+    let nano_print = tool("nanovdb_print", "libnanovdb-tools");
+    let convert = tool("nanovdb_convert", "libnanovdb-tools");
+    let probe = Command::new(&python)
+        .args(["-c", "import pyopenvdb"])
+        .output();
+    assert!(
+        probe.map(|o| o.status.success()).unwrap_or(false),
+        "/usr/bin/python3 cannot import pyopenvdb: install the Debian package python3-openvdb"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    for case in cases() {
+        let [nx, ny, nz] = case.dims;
+        let n = nx * ny * nz;
+        let mut density = vec![0.0f32; n];
+        let mut trans = vec![0.0f32; n];
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let i = x + nx * (y + ny * z);
+                    density[i] = (case.density)(x, y, z);
+                    trans[i] = 0.2 + 0.8 * ((x * 31 + y * 17 + z * 7) % 101) as f32 / 100.0;
+                }
+            }
+        }
+        let mut m = [[0.0; 4]; 4];
+        for a in 0..3 {
+            m[a][a] = case.scale[a];
+            m[a][3] = case.scale[a] * case.origin[a] as f64 + case.translation[a];
+        }
+        m[3][3] = 1.0;
+        let frame = Frame {
+            dims: case.dims,
+            index_origin: case.origin,
+            index_to_world: m,
+            density: &density,
+            transmittance: &trans,
+        };
+        let d = dir.path().join(format!("{}_density.f32", case.name));
+        let t = dir.path().join(format!("{}_trans.f32", case.name));
+        write_f32(&d, &density);
+        write_f32(&t, &trans);
+        let active = density.iter().filter(|&&v| v > 0.0).count();
+        let mut bbox: Option<([i32; 3], [i32; 3])> = None;
+        for (i, _) in density.iter().enumerate().filter(|(_, &v)| v > 0.0) {
+            let q = [
+                (i % nx) as i32 + case.origin[0],
+                (i / nx % ny) as i32 + case.origin[1],
+                (i / (nx * ny)) as i32 + case.origin[2],
+            ];
+            let (lo, hi) = bbox.get_or_insert((q, q));
+            for a in 0..3 {
+                lo[a] = lo[a].min(q[a]);
+                hi[a] = hi[a].max(q[a]);
+            }
+        }
+        let spec = |half: bool| {
+            format!(
+                r#"{{"dims": {:?}, "origin": {:?}, "density": "{}", "transmittance": "{}",
+                    "voxel_size": {:?}, "translation": {:?}, "half": {}}}"#,
+                case.dims,
+                case.origin,
+                d.display(),
+                t.display(),
+                case.scale,
+                case.translation,
+                if half { "true" } else { "false" }
+            )
+        };
+        for (tag, opts) in [
+            ("zip", VdbOptions::default()),
+            (
+                "none",
+                VdbOptions {
+                    half: false,
+                    codec: VdbCodec::None,
+                },
+            ),
+            (
+                "half",
+                VdbOptions {
+                    half: true,
+                    codec: VdbCodec::Zip,
+                },
+            ),
+            (
+                "half_none",
+                VdbOptions {
+                    half: true,
+                    codec: VdbCodec::None,
+                },
+            ),
+        ] {
+            let path = dir.path().join(format!("{}_{tag}.vdb", case.name));
+            let w = write_vdb(&path, &frame, opts).unwrap();
+            assert_eq!(w.active_voxels, active as u64);
+            let out = run(Command::new(&python)
+                .arg(checker())
+                .arg(&path)
+                .arg(spec(opts.half)));
+            assert!(out.starts_with("ok: "), "{out}");
+            let listing = run(Command::new(&vdb_print).arg("-l").arg(&path));
+            for grid in ["density", "sun_transmittance"] {
+                assert!(listing.contains(&format!("Name: {grid}")), "{listing}");
+            }
+            let counts: Vec<usize> = field(&listing, "Number of active voxels:")
+                .iter()
+                .map(|v| v.replace(',', "").parse().unwrap())
+                .collect();
+            assert_eq!(counts, [active, active], "{listing}");
+            if let Some((lo, hi)) = bbox {
+                let want = format!("{lo:?} -> {hi:?}");
+                let boxes = field(&listing, "Bounding box of active voxels:");
+                assert_eq!(boxes, [want.clone(), want], "{listing}");
+            }
+            if case.scale.iter().all(|&s| s == case.scale[0]) {
+                let vs = field(&listing, "voxel size:");
+                let want = case.scale[0].to_string();
+                assert_eq!(vs, [want.clone(), want], "{listing}");
+            }
+        }
+
+        let nvdb = dir.path().join(format!("{}.nvdb", case.name));
+        write_nvdb(&nvdb, &frame).unwrap();
+        let v = run(Command::new(&validate).arg("-v").arg(&nvdb));
+        assert_eq!(v.matches(": passed").count(), 2, "{v}");
+        assert!(!v.contains("failed"), "{v}");
+        let p = run(Command::new(&nano_print).arg(&nvdb));
+        let rows: Vec<&str> = p.lines().filter(|l| l.contains(" float ")).collect();
+        assert_eq!(rows.len(), 2, "{p}");
+        for (row, grid) in rows.iter().zip(["density", "sun_transmittance"]) {
+            let cols: Vec<&str> = row.split_whitespace().collect();
+            assert_eq!(cols[1], grid, "{p}");
+            assert!(cols.contains(&"FOG") && cols.contains(&"32.4.2"), "{p}");
+            assert!(cols.contains(&active.to_string().as_str()), "{p}");
+        }
+        // Values: back to OpenVDB through NanoVDB's own converter, then checked voxel by voxel.
+        let back = dir.path().join(format!("{}_from_nvdb.vdb", case.name));
+        run(Command::new(&convert).arg(&nvdb).arg(&back));
+        let out = run(Command::new(&python)
+            .arg(checker())
+            .arg(&back)
+            .arg(spec(false)));
+        assert!(out.starts_with("ok: "), "{out}");
+    }
+}
+
+/// The trimmed text after `label` on every line of `text` that contains it.
+fn field(text: &str, label: &str) -> Vec<String> {
+    text.lines()
+        .filter_map(|l| l.split_once(label).map(|(_, v)| v.trim().to_owned()))
+        .collect()
+}
