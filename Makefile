@@ -6,7 +6,7 @@ DEMO_FRAMES ?= 120
 DEMO_SIZE ?= 256x256
 SAMPLE ?= samples/mantaflow-steady
 
-.PHONY: all build test demo bench bench-quick fmt clippy fuzz-build clean
+.PHONY: all build test demo blender-render bench bench-quick fmt clippy fuzz-build clean
 
 all: build
 
@@ -33,6 +33,17 @@ demo: build
 	$(BIN)/cloudloop-play render $(OUT)/steady.cloudloop --frames $(DEMO_FRAMES) --seed 7 \
 		--size $(DEMO_SIZE) --fov 28 --out $(OUT)/frames --gif $(OUT)/cloud.gif
 	@echo "demo: package $(OUT)/steady.cloudloop, frames $(OUT)/frames/, animation $(OUT)/cloud.gif"
+
+# Export frames as OpenVDB and render one with Blender's Cycles (needs `blender`, Debian 3.4).
+BLENDER_OUT ?= out/blender
+blender-render: build
+	@mkdir -p $(BLENDER_OUT)
+	$(BIN)/cloudloop-bake $(SAMPLE) -o $(BLENDER_OUT)/steady.cloudloop
+	$(BIN)/cloudloop-play stream $(BLENDER_OUT)/steady.cloudloop --frames 30 --seed 7 \
+		--out $(BLENDER_OUT)/vdb --format vdb
+	blender -b --factory-startup --python vdbout/tools/blender_render.py -- \
+		$(BLENDER_OUT)/vdb/frame_000029.vdb $(BLENDER_OUT)/render.png 96 640
+	@echo "blender-render: $(BLENDER_OUT)/render.png"
 
 bench:
 	$(CARGO) build --release --workspace --bins
