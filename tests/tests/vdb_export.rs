@@ -20,6 +20,15 @@ fn read_npy(path: &Path) -> Vec<f32> {
         .unwrap()
 }
 
+/// The exported grid's transform: the package's `index_to_world` for `q = p + origin`.
+fn grid_index_to_world(m: &[[f64; 4]; 4], origin: [i32; 3]) -> [[f64; 4]; 4] {
+    let mut a = *m;
+    for (r, row) in a.iter_mut().enumerate().take(3) {
+        row[3] = m[r][3] - (0..3).map(|c| m[r][c] * origin[c] as f64).sum::<f64>();
+    }
+    a
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -139,13 +148,11 @@ fn streamed_vdb_frames_bake_again_to_the_same_densities() {
         let python = Path::new("/usr/bin/python3");
         let spec = format!(
             r#"{{"dims": [{nx}, {ny}, {nz}], "origin": {:?}, "density": "{}",
-                "transmittance": "{}", "voxel_size": {:?}, "translation": {:?}, "half": false}}"#,
+                "transmittance": "{}", "index_to_world": {:?}, "half": false}}"#,
             ma.index_origin,
             s(&dir.path().join("npy/density_000007.npy")),
             s(&dir.path().join("npy/attenuation_000007.npy")),
-            ma.voxel_size,
-            [0, 1, 2].map(|ax| ma.index_to_world[ax][3]
-                - ma.voxel_size[ax] * ma.index_origin[ax] as f64),
+            grid_index_to_world(&ma.index_to_world, ma.index_origin),
         );
         let out = Command::new(python)
             .arg(root().join("vdbout/tools/check_vdb.py"))

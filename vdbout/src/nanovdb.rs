@@ -110,10 +110,8 @@ impl Stats {
         }
     }
     fn add(&mut self, q: [i32; 3], v: f32) {
-        for a in 0..3 {
-            self.lo[a] = self.lo[a].min(q[a]);
-            self.hi[a] = self.hi[a].max(q[a]);
-        }
+        self.lo = std::array::from_fn(|a| self.lo[a].min(q[a]));
+        self.hi = std::array::from_fn(|a| self.hi[a].max(q[a]));
         self.min = self.min.min(v);
         self.max = self.max.max(v);
         self.sum += v as f64;

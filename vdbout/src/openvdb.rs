@@ -376,9 +376,10 @@ fn write_transform(out: &mut Vec<u8>, t: &GridTransform) {
         }
         GridTransform::Affine(a) => {
             put_str(out, "AffineMap");
+            // Row r of OpenVDB's row-vector matrix is column r of ours.
             for r in 0..4 {
-                for c in 0..4 {
-                    put_f64(out, a[c][r]);
+                for row in &a {
+                    put_f64(out, row[r]);
                 }
             }
         }

@@ -15,8 +15,8 @@ struct Case {
     name: &'static str,
     dims: [usize; 3],
     origin: [i32; 3],
-    scale: [f64; 3],
-    translation: [f64; 3],
+    /// Row-major `world = A · (i, j, k, 1)` of the grid index (`p + origin`).
+    index_to_world: [[f64; 4]; 4],
     /// Density at package voxel (x, y, z); ≤ 0 is inactive.
     density: fn(usize, usize, usize) -> f32,
 }
@@ -27,8 +27,7 @@ fn cases() -> Vec<Case> {
             name: "sphere",
             dims: [40, 30, 20],
             origin: [-5, 3, 100],
-            scale: [0.5; 3],
-            translation: [1.0, 0.0, -2.0],
+            index_to_world: st([0.5; 3], [1.0, 0.0, -2.0]),
             density: |x, y, z| {
                 let r2 = ((x as f32 - 20.0).powi(2)
                     + (y as f32 - 15.0).powi(2)
@@ -43,8 +42,7 @@ fn cases() -> Vec<Case> {
             name: "straddle",
             dims: [21, 9, 13],
             origin: [-4106, -4, 4090],
-            scale: [0.25, 0.5, 2.0],
-            translation: [-3.0, 7.5, 0.125],
+            index_to_world: st([0.25, 0.5, 2.0], [-3.0, 7.5, 0.125]),
             density: |x, y, z| {
                 if (x * 7 + y * 3 + z * 5) % 4 == 0 {
                     0.0
@@ -58,17 +56,28 @@ fn cases() -> Vec<Case> {
             name: "full",
             dims: [16, 8, 8],
             origin: [0, 0, 0],
-            scale: [1.0; 3],
-            translation: [0.0; 3],
+            index_to_world: st([1.0; 3], [0.0; 3]),
             density: |x, y, z| 0.25 + (x + y + z) as f32 * 0.01,
         },
         Case {
             name: "empty",
             dims: [8, 8, 8],
             origin: [3, 3, 3],
-            scale: [1.0; 3],
-            translation: [0.0; 3],
+            index_to_world: st([1.0; 3], [0.0; 3]),
             density: |_, _, _| 0.0,
+        },
+        Case {
+            // A rotated, sheared grid: OpenVDB's AffineMap, NanoVDB's general matrix.
+            name: "affine",
+            dims: [12, 10, 9],
+            origin: [2, -7, 30],
+            index_to_world: [
+                [0.0, -0.5, 0.1, 4.0],
+                [0.5, 0.0, 0.0, -1.0],
+                [0.0, 0.2, 0.75, 2.5],
+                [0.0, 0.0, 0.0, 1.0],
+            ],
+            density: |x, y, z| ((x * y + z) % 5) as f32 * 0.2,
         },
     ]
 }
@@ -105,6 +114,17 @@ fn write_f32(path: &Path, v: &[f32]) {
     std::fs::write(path, bytes).unwrap();
 }
 
+/// A diagonal grid transform: `world = scale ⊙ q + t`.
+fn st(scale: [f64; 3], t: [f64; 3]) -> [[f64; 4]; 4] {
+    let mut m = [[0.0; 4]; 4];
+    for a in 0..3 {
+        m[a][a] = scale[a];
+        m[a][3] = t[a];
+    }
+    m[3][3] = 1.0;
+    m
+}
+
 fn checker() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/check_vdb.py")
 }
@@ -138,12 +158,12 @@ fn reference_tools_read_every_grid_and_value() {
                 }
             }
         }
-        let mut m = [[0.0; 4]; 4];
-        for a in 0..3 {
-            m[a][a] = case.scale[a];
-            m[a][3] = case.scale[a] * case.origin[a] as f64 + case.translation[a];
+        // The package's index_to_world maps p = q - origin: shift the grid's by the origin.
+        let a = case.index_to_world;
+        let mut m = a;
+        for (r, row) in m.iter_mut().enumerate().take(3) {
+            row[3] = a[r][3] + (0..3).map(|c| a[r][c] * case.origin[c] as f64).sum::<f64>();
         }
-        m[3][3] = 1.0;
         let frame = Frame {
             dims: case.dims,
             index_origin: case.origin,
@@ -172,13 +192,12 @@ fn reference_tools_read_every_grid_and_value() {
         let spec = |half: bool| {
             format!(
                 r#"{{"dims": {:?}, "origin": {:?}, "density": "{}", "transmittance": "{}",
-                    "voxel_size": {:?}, "translation": {:?}, "half": {}}}"#,
+                    "index_to_world": {:?}, "half": {}}}"#,
                 case.dims,
                 case.origin,
                 d.display(),
                 t.display(),
-                case.scale,
-                case.translation,
+                case.index_to_world,
                 if half { "true" } else { "false" }
             )
         };
@@ -228,9 +247,12 @@ fn reference_tools_read_every_grid_and_value() {
                 let boxes = field(&listing, "Bounding box of active voxels:");
                 assert_eq!(boxes, [want.clone(), want], "{listing}");
             }
-            if case.scale.iter().all(|&s| s == case.scale[0]) {
+            let a = case.index_to_world;
+            let uniform =
+                (0..3).all(|r| (0..3).all(|c| a[r][c] == if r == c { a[0][0] } else { 0.0 }));
+            if uniform {
                 let vs = field(&listing, "voxel size:");
-                let want = case.scale[0].to_string();
+                let want = a[0][0].to_string();
                 assert_eq!(vs, [want.clone(), want], "{listing}");
             }
         }
@@ -252,10 +274,23 @@ fn reference_tools_read_every_grid_and_value() {
         // Values: back to OpenVDB through NanoVDB's own converter, then checked voxel by voxel.
         let back = dir.path().join(format!("{}_from_nvdb.vdb", case.name));
         run(Command::new(&convert).arg(&nvdb).arg(&back));
+        // nanovdb_convert of OpenVDB 10.0.1 drops the transpose of NanoVDB's 3x3 matrix
+        // (`mat.transpose();` discards its result; fixed upstream in 11334b5e, OpenVDB 12.0.1),
+        // so its OpenVDB grid has our linear part transposed. NanoVDB's own `Map::applyMap`
+        // (what GPU readers use) reads the matrix as written; the transform of the `.vdb`
+        // written directly is checked above.
+        let a = case.index_to_world;
+        let mut converted = a;
+        for (r, row) in converted.iter_mut().enumerate().take(3) {
+            for (c, v) in row.iter_mut().enumerate().take(3) {
+                *v = a[c][r];
+            }
+        }
+        let back_spec = spec(false).replace(&format!("{a:?}"), &format!("{converted:?}"));
         let out = run(Command::new(&python)
             .arg(checker())
             .arg(&back)
-            .arg(spec(false)));
+            .arg(back_spec));
         assert!(out.starts_with("ok: "), "{out}");
     }
 }

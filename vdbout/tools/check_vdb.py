@@ -3,7 +3,7 @@
 usage: /usr/bin/python3 check_vdb.py FILE.vdb SPEC_JSON
 
 SPEC_JSON: {"dims": [nx, ny, nz], "origin": [ox, oy, oz], "density": PATH, "transmittance": PATH,
-            "voxel_size": [sx, sy, sz], "translation": [tx, ty, tz], "half": bool}
+            "index_to_world": 4x4 row-major world = M (i, j, k, 1) of the grid's index, "half": bool}
 PATH: a .npy of shape (nz, ny, nx) or raw little-endian float32 in that order.
 Checks grid names, class, backgrounds, half flag, active voxel count and topology (density > 0),
 active bbox, the file_* metadata, voxel size and translation, and every voxel value.
@@ -50,10 +50,12 @@ for g in grids:
         hi = tuple(int(v) for v in idx.max(axis=0) + origin)
         assert g.evalActiveVoxelBoundingBox() == (lo, hi), (g.evalActiveVoxelBoundingBox(), lo, hi)
         assert tuple(meta["file_bbox_min"]) == lo and tuple(meta["file_bbox_max"]) == hi, meta
+    m = np.array(spec["index_to_world"], float)
+    for ijk in [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (-3, 5, 7)]:
+        w = g.transform.indexToWorld(ijk)
+        assert np.allclose(w, m[:3, :3] @ np.array(ijk, float) + m[:3, 3], rtol=1e-12, atol=1e-12), (ijk, w)
     vs = g.transform.voxelSize()
-    assert np.allclose(vs, spec["voxel_size"], rtol=1e-12), vs
-    t = g.transform.indexToWorld((0, 0, 0))
-    assert np.allclose(t, spec["translation"], rtol=1e-12, atol=1e-12), t
+    assert np.allclose(vs, np.linalg.norm(m[:3, :3], axis=0), rtol=1e-9), vs
     # Active topology, voxel by voxel.
     on = np.zeros(D.shape, bool)
     for item in g.citerOnValues():
