@@ -193,3 +193,35 @@ fn an_unknown_vdb_codec_is_a_usage_error() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("lz4"));
 }
+
+#[test]
+fn a_frame_file_never_overwrites_the_input_package() {
+    let dir = tempdir();
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    // The package itself sits where frame 0 would be written.
+    let pkg = out.join("frame_000000.vdb");
+    run_ok(
+        "cloudloop-bake",
+        &[s(&sample("mantaflow-steady")), "-o", s(&pkg)],
+    );
+    let before = std::fs::read(&pkg).unwrap();
+    let err = run_err(
+        "cloudloop-play",
+        &[
+            "stream",
+            s(&pkg),
+            "--frames",
+            "2",
+            "--out",
+            s(&out),
+            "--format",
+            "vdb",
+        ],
+    );
+    assert!(
+        err.contains("refusing to overwrite the input package"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&pkg).unwrap(), before);
+}
