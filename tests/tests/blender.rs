@@ -1,7 +1,7 @@
 //! Blender (3.4, Debian `blender`) loads a frame written by `stream --format vdb` as a volume
 //! object and renders it with Cycles (`vdbout/tools/blender_render.py`). Optional: where
-//! `blender` is not installed the test prints why and passes (CI does not install it: ~215 MB,
-//! ~3 minutes; see BENCHMARKS.md / README).
+//! `blender` is not installed the test prints why and passes. `.ci/run` installs it (215 MB,
+//! about 1.5 minutes measured), so CI runs it.
 
 use std::path::Path;
 use std::process::Command;
