@@ -50,11 +50,9 @@
 //!   bytes. Internal nodes have no active tiles and all-background inactive values, so their
 //!   value arrays are a metadata byte 0 and an empty buffer.
 
-use std::hash::{Hash, Hasher};
-use std::io::Write;
-
-use flate2::write::ZlibEncoder;
+use flate2::{Compress, Compression, FlushCompress, Status};
 use rayon::prelude::*;
+use std::hash::{Hash, Hasher};
 
 use crate::sparse::{active_bbox, build_leaves, child_offset, node_origin, runs, Leaf};
 use crate::{Error, Frame, GridTransform, VdbCodec, VdbOptions, DENSITY_GRID, TRANSMITTANCE_GRID};
@@ -209,17 +207,18 @@ fn write_grid(
         }
     }
 
-    // Buffers, encoded per leaf in parallel.
+    // Buffers, encoded per leaf in parallel; one deflate state per worker, reset per buffer
+    // (a fresh state per 2 KB leaf would cost more than compressing it).
     let block_pos = out.len() - start;
     let encoded: Vec<Vec<u8>> = leaves
         .par_iter()
-        .map(|l| {
+        .map_init(zlib, |z, l| {
             let v = if transmittance {
                 &l.transmittance
             } else {
                 &l.density
             };
-            leaf_buffer(l, v, opts, flags)
+            leaf_buffer(z, l, v, opts, flags)
         })
         .collect();
     for b in &encoded {
@@ -260,7 +259,7 @@ fn write_internal_header(
                 raw.extend_from_slice(if w >> b & 1 == 1 { &[0, 0] } else { &bg });
             }
         }
-        put_zipped(out, &raw);
+        put_zipped(&mut zlib(), out, &raw);
     } else {
         out.push(NO_MASK_OR_INACTIVE_VALS);
         if zip {
@@ -269,25 +268,41 @@ fn write_internal_header(
     }
 }
 
+/// A zlib-format (`compress2`) deflate state, level 1 (OpenVDB reads any level).
+fn zlib() -> Compress {
+    Compress::new(Compression::fast(), true)
+}
+
 /// `zipToStream`: `i64` size + zlib stream when that is smaller, else `i64` −size + raw bytes.
-fn put_zipped(out: &mut Vec<u8>, raw: &[u8]) {
-    let mut z = ZlibEncoder::new(Vec::with_capacity(raw.len()), flate2::Compression::fast());
-    // Writing into a Vec cannot fail.
-    let zipped = z
-        .write_all(raw)
-        .and_then(|()| z.finish())
-        .unwrap_or_default();
-    if !zipped.is_empty() && zipped.len() < raw.len() {
-        put_i64(out, zipped.len() as i64);
-        out.extend_from_slice(&zipped);
+fn put_zipped(z: &mut Compress, out: &mut Vec<u8>, raw: &[u8]) {
+    z.reset();
+    let size_at = out.len();
+    put_i64(out, 0);
+    let data_at = out.len();
+    // Room for the raw size: a stream that does not fit is not smaller and is stored raw.
+    out.reserve(raw.len());
+    let done = matches!(
+        z.compress_vec(raw, out, FlushCompress::Finish),
+        Ok(Status::StreamEnd)
+    );
+    let zipped = out.len() - data_at;
+    if done && zipped < raw.len() {
+        out[size_at..data_at].copy_from_slice(&(zipped as i64).to_le_bytes());
     } else {
+        out.truncate(size_at);
         put_i64(out, -(raw.len() as i64));
         out.extend_from_slice(raw);
     }
 }
 
 /// One leaf's buffer: value mask, metadata byte, its active values (zipped or raw).
-fn leaf_buffer(l: &Leaf, values: &[f32; 512], opts: VdbOptions, flags: u32) -> Vec<u8> {
+fn leaf_buffer(
+    z: &mut Compress,
+    l: &Leaf,
+    values: &[f32; 512],
+    opts: VdbOptions,
+    flags: u32,
+) -> Vec<u8> {
     let mut raw = Vec::with_capacity(2048);
     for (w, &word) in l.mask.iter().enumerate() {
         let mut bits = word;
@@ -305,7 +320,7 @@ fn leaf_buffer(l: &Leaf, values: &[f32; 512], opts: VdbOptions, flags: u32) -> V
     put_words(&mut out, &l.mask);
     out.push(NO_MASK_OR_INACTIVE_VALS);
     if flags & COMPRESS_ZIP != 0 {
-        put_zipped(&mut out, &raw);
+        put_zipped(z, &mut out, &raw);
     } else {
         out.extend_from_slice(&raw);
     }
