@@ -194,6 +194,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         None => r.note("samples/ not found: the shipped-sample rows are skipped"),
     }
     ctx.player(&mut r)?;
+    ctx.export(&mut r)?;
     ctx.blend(&mut r)?;
     ctx.loops(&mut r)?;
     ctx.render(&mut r, samples.as_deref())?;

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use anyhow::Result;
 use cloudloop_player::{find_loop, Package, Player, PlayerOptions};
 
-use super::frames::{FrameSink, OutFormat};
+use super::frames::{FrameSink, OutFormat, VdbArgs};
 use super::stream::{check_threads, BlendArg};
 
 #[derive(Debug, clap::Args)]
@@ -45,6 +45,8 @@ pub struct LoopArgs {
     /// File format for --out.
     #[arg(long, value_enum, default_value_t = OutFormat::Npy, requires = "out")]
     pub format: OutFormat,
+    #[command(flatten)]
+    pub vdb: VdbArgs,
     /// Write into an --out folder that holds frame files of an earlier run (deleting only
     /// those).
     #[arg(long, requires = "out")]
@@ -63,9 +65,10 @@ pub fn run(a: &LoopArgs) -> Result<ExitCode> {
     let lp = find_loop(&pkg, a.length, a.tolerance)?;
     let mut sink = FrameSink::new(
         &a.package,
+        pkg.meta(),
         a.trace.as_deref(),
         a.out.as_deref(),
-        a.format,
+        (a.format, &a.vdb),
         a.force,
     )?;
     let len = lp.length();

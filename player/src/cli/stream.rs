@@ -13,7 +13,7 @@ use anyhow::{Context, Result};
 use cloudloop_cli::{note, Usage};
 use cloudloop_player::{BlendMode, Player, PlayerOptions};
 
-use super::frames::{FrameSink, OutFormat};
+use super::frames::{FrameSink, OutFormat, VdbArgs};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum BlendArg {
@@ -62,6 +62,8 @@ pub struct StreamArgs {
     /// File format for --out.
     #[arg(long, value_enum, default_value_t = OutFormat::Npy, requires = "out")]
     pub format: OutFormat,
+    #[command(flatten)]
+    pub vdb: VdbArgs,
     /// Write raw quantized frames (density plane, then attenuation plane) to stdout.
     #[arg(long)]
     pub stdout: bool,
@@ -110,9 +112,10 @@ pub fn run(a: &StreamArgs) -> Result<ExitCode> {
     }
     let mut out = FrameSink::new(
         &a.package,
+        player.package().meta(),
         a.trace.as_deref(),
         a.out.as_deref(),
-        a.format,
+        (a.format, &a.vdb),
         a.force,
     )?;
     let stdout = std::io::stdout();
