@@ -34,13 +34,14 @@ demo: build
 		--size $(DEMO_SIZE) --fov 28 --out $(OUT)/frames --force --gif $(OUT)/cloud.gif
 	@echo "demo: package $(OUT)/steady.cloudloop, frames $(OUT)/frames/, animation $(OUT)/cloud.gif"
 
-# Export frames as OpenVDB and render one with Blender's Cycles (needs `blender`, Debian 3.4).
+# Export a seamless 60-frame loop as OpenVDB and render one of its frames with Blender's Cycles
+# (needs `blender`, Debian 3.4).
 BLENDER_OUT ?= out/blender
 blender-render: build
 	@mkdir -p $(BLENDER_OUT)
 	$(BIN)/cloudloop-bake $(SAMPLE) -o $(BLENDER_OUT)/steady.cloudloop
-	$(BIN)/cloudloop-play stream $(BLENDER_OUT)/steady.cloudloop --frames 30 --seed 7 \
-		--out $(BLENDER_OUT)/vdb --format vdb
+	$(BIN)/cloudloop-play loop $(BLENDER_OUT)/steady.cloudloop --length 60 \
+		--out $(BLENDER_OUT)/vdb --format vdb --force
 	blender -b --factory-startup --python vdbout/tools/blender_render.py -- \
 		$(BLENDER_OUT)/vdb/frame_000029.vdb $(BLENDER_OUT)/render.png 96 640
 	@echo "blender-render: $(BLENDER_OUT)/render.png"
