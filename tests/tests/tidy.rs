@@ -65,6 +65,21 @@ const DEPENDENCY_RULES: &[DepRule] = &[
         ],
         why: "the lean player an engine links has no CLI, image or bake crate",
     },
+    DepRule {
+        package: "cloudloop-ffi",
+        features: Features::All,
+        forbidden: &[
+            "clap",
+            "png",
+            "gif",
+            "vdb-rs",
+            "cloudloop-bake",
+            "cloudloop-preview",
+            "cloudloop-synth",
+            "cloudloop-cli",
+        ],
+        why: "libcloudloop, linked into engines, is the lean player and nothing else",
+    },
 ];
 
 /// Every file of non-test code that contains `unsafe`: (path from the repository root, number
@@ -80,6 +95,25 @@ const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
         3,
         "the SIGBUS handler of cloudloop-play: async-signal-safe write(2) and _exit(2), and \
          installing it with sigaction(2)",
+    ),
+    (
+        "ffi/src/lib.rs",
+        6,
+        "the C ABI's pointer helpers: `deref`/`deref_mut` (NULL-checked raw pointer to \
+         reference) and `c_path` (a NUL-terminated C string)",
+    ),
+    (
+        "ffi/src/package.rs",
+        15,
+        "the C ABI: `unsafe extern \"C\"` cl_package_* entry points taking raw pointers, their \
+         NULL-checked dereferences, and Box::from_raw of a handle in cl_package_close",
+    ),
+    (
+        "ffi/src/player.rs",
+        20,
+        "the C ABI: `unsafe extern \"C\"` cl_player_* entry points taking raw pointers, their \
+         NULL-checked dereferences, the caller's float buffers of cl_player_next_f32 as \
+         slices, and Box::from_raw of a handle in cl_player_free",
     ),
 ];
 

@@ -1,0 +1,46 @@
+//! Packages baked from the shipped sample, once per test binary.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use cloudloop_bake::ingest::expand_inputs;
+use cloudloop_bake::pipeline::{bake, BakeOptions, Silent};
+use cloudloop_format::Codec;
+
+pub struct Packages {
+    _dir: tempfile::TempDir,
+    /// zstd, 8 bits (the bake's defaults).
+    pub zstd: PathBuf,
+    /// raw chunks, 8 bits: planes zero-copy from the map.
+    pub raw: PathBuf,
+    /// zstd, 16 bits.
+    pub bits16: PathBuf,
+}
+
+pub fn sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../samples/mantaflow-steady")
+}
+
+pub fn packages() -> &'static Packages {
+    static P: OnceLock<Packages> = OnceLock::new();
+    P.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let inputs = expand_inputs(&[sample().display().to_string()]).expect("sample inputs");
+        let make = |name: &str, codec: Codec, bits: u8| {
+            let out = dir.path().join(name);
+            let opts = BakeOptions {
+                codec,
+                bits,
+                ..BakeOptions::default()
+            };
+            bake(&inputs, &out, &opts, &Silent).expect("bake the sample");
+            out
+        };
+        Packages {
+            zstd: make("zstd.cloudloop", Codec::Zstd, 8),
+            raw: make("raw.cloudloop", Codec::Raw, 8),
+            bits16: make("bits16.cloudloop", Codec::Zstd, 16),
+            _dir: dir,
+        }
+    })
+}
