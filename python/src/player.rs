@@ -1,0 +1,187 @@
+//! `cloudloop.Player` (an endless iterator) and `cloudloop.Frame`.
+
+use std::sync::{Arc, Mutex};
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::prelude::*;
+
+use cloudloop_format::{ChannelInfo, Package};
+use cloudloop_player::{blend, FrameSpec, Player as RustPlayer};
+
+use crate::arrays::plane_view;
+use crate::errors::{error, to_py};
+
+/// An endless, seeded stream of frames (`pkg.player(...)`); iterate it.
+#[pyclass(frozen, module = "cloudloop")]
+pub(crate) struct Player {
+    player: Mutex<RustPlayer>,
+}
+
+impl Player {
+    pub(crate) fn new(p: RustPlayer) -> Player {
+        Player {
+            player: Mutex::new(p),
+        }
+    }
+}
+
+/// Where a frame's quantized plane lives.
+enum Plane {
+    /// Zero-copy in the package's map: source frame f (a raw package, an unblended frame).
+    Map(usize),
+    /// The frame's own copy (decoded zstd, or a crossfade blended in the player's buffers).
+    Owned(Box<[u8]>),
+}
+
+/// One output frame. Its quantized planes are read-only views (`raw_density`,
+/// `raw_attenuation`) of the package's map (raw packages, unblended frames: `mapped` is True) or
+/// of the frame's own copy; either way they stay valid and unchanged as long as the array lives,
+/// whatever the player does next.
+#[pyclass(frozen, module = "cloudloop")]
+pub(crate) struct Frame {
+    spec: FrameSpec,
+    pkg: Arc<Package>,
+    planes: [Plane; 2],
+    channels: [ChannelInfo; 2],
+    dims: [usize; 3],
+}
+
+impl Frame {
+    fn bytes(&self, py: Python<'_>, c: usize) -> PyResult<&[u8]> {
+        match &self.planes[c] {
+            Plane::Owned(b) => Ok(b),
+            Plane::Map(f) => self.pkg.plane_bytes(*f, c).ok_or_else(|| {
+                error(
+                    py,
+                    format!("{}: frame {f} is not stored raw", self.pkg.path().display()),
+                )
+            }),
+        }
+    }
+
+    fn raw<'py>(slf: &Bound<'py, Self>, c: usize) -> PyResult<Bound<'py, PyAny>> {
+        let py = slf.py();
+        let f = slf.get();
+        plane_view(
+            slf.clone().into_any(),
+            f.bytes(py, c)?,
+            f.channels[c].bits,
+            f.dims,
+        )
+    }
+
+    fn dequantized<'py>(&self, py: Python<'py>, c: usize) -> PyResult<Bound<'py, PyAny>> {
+        let mut out = vec![0f32; self.dims.iter().product()];
+        blend::dequantize(&self.channels[c], self.bytes(py, c)?, &mut out);
+        let [x, y, z] = self.dims;
+        Ok(PyArray1::from_vec(py, out).reshape([z, y, x])?.into_any())
+    }
+}
+
+#[pymethods]
+impl Frame {
+    /// Output frame number l, from 0.
+    #[getter]
+    fn index(&self) -> u64 {
+        self.spec.frame
+    }
+    /// First source frame shown (weight w).
+    #[getter]
+    fn a(&self) -> u32 {
+        self.spec.a
+    }
+    /// Second source frame of a crossfade (weight 1 - w), None when unblended.
+    #[getter]
+    fn b(&self) -> Option<u32> {
+        self.spec.b
+    }
+    /// Weight of `a`: w*V_a + (1-w)*V_b (eq. 2); 1.0 when unblended.
+    #[getter]
+    fn w(&self) -> f32 {
+        self.spec.w
+    }
+    /// Whether the raw arrays are zero-copy views of the package's memory map.
+    #[getter]
+    fn mapped(&self) -> bool {
+        matches!(self.planes[0], Plane::Map(_)) && matches!(self.planes[1], Plane::Map(_))
+    }
+    /// Dequantized density, float32 (nz, ny, nx) (a new array per access).
+    #[getter]
+    fn density<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.dequantized(py, 0)
+    }
+    /// Dequantized sun attenuation L (eq. 3), float32 (nz, ny, nx).
+    #[getter]
+    fn attenuation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.dequantized(py, 1)
+    }
+    /// Quantized density as stored, read-only uint8 or uint16 (nz, ny, nx), value = q * scale.
+    #[getter]
+    fn raw_density<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        Frame::raw(slf, 0)
+    }
+    /// Quantized attenuation as stored, read-only uint8 or uint16 (nz, ny, nx).
+    #[getter]
+    fn raw_attenuation<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        Frame::raw(slf, 1)
+    }
+    /// (density scale, attenuation scale): value = stored * scale.
+    #[getter]
+    fn scales(&self) -> (f32, f32) {
+        (self.channels[0].scale, self.channels[1].scale)
+    }
+    fn __repr__(&self) -> String {
+        match self.spec.b {
+            Some(b) => format!(
+                "<cloudloop.Frame {}: {:.3}*V{} + {:.3}*V{b}>",
+                self.spec.frame,
+                self.spec.w,
+                self.spec.a,
+                1.0 - self.spec.w
+            ),
+            None => format!("<cloudloop.Frame {}: V{}>", self.spec.frame, self.spec.a),
+        }
+    }
+}
+
+#[pymethods]
+impl Player {
+    fn __iter__(slf: PyRef<'_, Self>) -> PyRef<'_, Self> {
+        slf
+    }
+
+    /// The next output frame. Raises `cloudloop.Error` for a frame that cannot be produced (a
+    /// damaged chunk, the file changed on disk); the stream has moved on, so calling `next`
+    /// again tries the next frame.
+    fn __next__(&self, py: Python<'_>) -> PyResult<Frame> {
+        let mut guard = self
+            .player
+            .lock()
+            .map_err(|_| error(py, "the player failed in another thread"))?;
+        let player: &mut RustPlayer = &mut guard;
+        let made = py.detach(|| {
+            let pkg = player.shared_package().clone();
+            let f = player.next_frame()?;
+            let plane = |c: usize, bytes: &[u8]| {
+                let in_map = f.spec.b.is_none()
+                    && pkg
+                        .plane_bytes(f.spec.a as usize, c)
+                        .is_some_and(|m| std::ptr::eq(m.as_ptr(), bytes.as_ptr()));
+                if in_map {
+                    Plane::Map(f.spec.a as usize)
+                } else {
+                    Plane::Owned(bytes.into())
+                }
+            };
+            let planes = [plane(0, f.density), plane(1, f.attenuation)];
+            Ok::<_, cloudloop_player::PlayerError>(Frame {
+                spec: f.spec,
+                planes,
+                channels: [f.density_channel, f.attenuation_channel],
+                dims: f.dims,
+                pkg,
+            })
+        });
+        made.map_err(|e| to_py(py, &e))
+    }
+}
