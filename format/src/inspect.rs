@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-use crate::meta::{BakeOption, SourceInfo};
+use crate::meta::{BakeOption, SourceInfo, TransitionRow};
 use crate::playback;
 use crate::reader::Package;
 
@@ -256,5 +256,29 @@ impl Inspection {
             let _ = writeln!(s, "  {i:>5} {} {}", src.hash, src.name);
         }
         s
+    }
+}
+
+/// The transition table as `cloudloop-play export --transitions` writes it and the Python
+/// module's `Package.transitions()` returns it. JSON keys are a contract.
+#[derive(Debug, Clone, Serialize)]
+pub struct TransitionsExport<'a> {
+    pub frames: u32,
+    pub interval: u32,
+    pub reachable_frames: u32,
+    pub in_component: &'a [bool],
+    pub rows: &'a [TransitionRow],
+}
+
+impl<'a> TransitionsExport<'a> {
+    pub fn of(p: &'a Package) -> TransitionsExport<'a> {
+        let t = p.transitions();
+        TransitionsExport {
+            frames: p.meta().frames,
+            interval: p.meta().interval,
+            reachable_frames: t.reachable_frames,
+            in_component: &t.in_component,
+            rows: &t.rows,
+        }
     }
 }

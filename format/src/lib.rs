@@ -31,7 +31,7 @@ pub mod validate;
 mod writer;
 
 pub use error::{Error, Result};
-pub use inspect::Inspection;
+pub use inspect::{Inspection, TransitionsExport};
 pub use layout::{ChunkRecord, Codec, Header, SectionEntry};
 pub use meta::*;
 pub use reader::{Chunk, Damage, Decoder, OpenOptions, Package, ReadMode, VerifyReport};

@@ -6,8 +6,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use cloudloop_cli::image::write_png;
 use cloudloop_cli::npy::{write_npy, zyx};
-use cloudloop_format::{Decoder, Package, TransitionRow, TransitionTable};
-use serde::Serialize;
+use cloudloop_format::{Package, TransitionTable, TransitionsExport};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ChannelArg {
@@ -45,15 +44,6 @@ pub struct ExportArgs {
     pub heatmap: Option<PathBuf>,
 }
 
-#[derive(Serialize)]
-struct TransitionsJson<'a> {
-    frames: u32,
-    interval: u32,
-    reachable_frames: u32,
-    in_component: &'a [bool],
-    rows: &'a [TransitionRow],
-}
-
 pub fn run(a: &ExportArgs) -> Result<ExitCode> {
     let pkg = Package::open(&a.package)?;
     let n = pkg.frames();
@@ -61,15 +51,7 @@ pub fn run(a: &ExportArgs) -> Result<ExitCode> {
         write_npy(out, &[n as u64, n as u64], &pkg.distances())?;
     }
     if let Some(out) = &a.transitions {
-        let t = pkg.transitions();
-        let j = TransitionsJson {
-            frames: pkg.meta().frames,
-            interval: pkg.meta().interval,
-            reachable_frames: t.reachable_frames,
-            in_component: &t.in_component,
-            rows: &t.rows,
-        };
-        cloudloop_cli::write_json_pretty(out, &j)?;
+        cloudloop_cli::write_json_pretty(out, &TransitionsExport::of(&pkg))?;
     }
     if let (Some(f), Some(out)) = (a.frame, &a.out) {
         export_frame(&pkg, f, a.channel, out)?;
@@ -94,12 +76,7 @@ fn export_frame(pkg: &Package, f: u32, ch: ChannelArg, out: &Path) -> Result<()>
         ChannelArg::Density => 0,
         ChannelArg::Attenuation => 1,
     };
-    let mut dec = Decoder::new()
-        .with_context(|| format!("{}: cannot create a zstd decoder", pkg.path().display()))?;
-    let mut bytes = vec![0u8; pkg.plane_len(c)];
-    pkg.decode_plane(&mut dec, f as usize, c, &mut bytes)?;
-    let mut values = vec![0f32; pkg.voxels()];
-    cloudloop_player::blend::dequantize(&pkg.meta().channels[c], &bytes, &mut values);
+    let values = cloudloop_player::player::source_plane_f32(pkg, f as usize, c)?;
     write_npy(out, &zyx(pkg.dims()), &values)
 }
 
@@ -160,6 +137,7 @@ pub fn heatmap(d: &[f64], n: usize, t: &TransitionTable) -> Result<(usize, Vec<u
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cloudloop_format::TransitionRow;
 
     #[test]
     fn heatmap_scales_and_marks() {

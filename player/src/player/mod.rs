@@ -157,6 +157,26 @@ impl<'a> FrameView<'a> {
     }
 }
 
+/// Source frame `frame`, channel `channel` (0 density, 1 attenuation) dequantized (`q · scale`),
+/// x fastest: what `cloudloop-play export --frame` writes and the Python `Package.frame` returns.
+/// `frame` and `channel` must exist (callers check them against the package).
+pub fn source_plane_f32(
+    pkg: &Package,
+    frame: usize,
+    channel: usize,
+) -> Result<Vec<f32>, PlayerError> {
+    let mut dec = cloudloop_format::Decoder::new().map_err(|source| PlayerError::Resource {
+        path: pkg.path().to_path_buf(),
+        action: "cannot create a zstd decoder",
+        source,
+    })?;
+    let mut bytes = vec![0u8; pkg.plane_len(channel)];
+    pkg.decode_plane(&mut dec, frame, channel, &mut bytes)?;
+    let mut values = vec![0f32; pkg.voxels()];
+    blend::dequantize(&pkg.meta().channels[channel], &bytes, &mut values);
+    Ok(values)
+}
+
 /// Counters of what a player produced.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PlayerStats {
