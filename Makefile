@@ -1,12 +1,16 @@
 # cloudloop — the two commands: `make demo`, `make test`.
 CARGO ?= cargo
-BIN := $(or $(CARGO_TARGET_DIR),target)/debug
+TARGET := $(or $(CARGO_TARGET_DIR),target)
+BIN := $(TARGET)/debug
+# The Python module: a venv with maturin, pytest and numpy, the crate built in its own target dir.
+VENV ?= $(TARGET)/venv
+PY_TARGET := $(abspath $(TARGET))/python
 OUT ?= out/demo
 DEMO_FRAMES ?= 120
 DEMO_SIZE ?= 256x256
 SAMPLE ?= samples/mantaflow-steady
 
-.PHONY: all build test demo bench bench-quick fmt clippy fuzz-build clean
+.PHONY: all build test demo bench bench-quick fmt clippy fuzz-build python-env python-test clean
 
 all: build
 
@@ -20,6 +24,18 @@ test:
 	$(CARGO) build --workspace --bins
 	$(CARGO) test --workspace
 	$(MAKE) --no-print-directory fuzz-build
+	$(MAKE) --no-print-directory python-test
+
+# `pip install ./python` into the venv (maturin builds the PyO3 crate, outside the workspace).
+python-env:
+	test -x $(VENV)/bin/python || python3 -m venv $(VENV)
+	$(VENV)/bin/python -m pip install -q maturin pytest numpy
+	PATH="$(abspath $(VENV))/bin:$$PATH" CARGO_TARGET_DIR=$(PY_TARGET) \
+		$(VENV)/bin/python -m pip install -q --no-build-isolation ./python
+
+# pytest exits 5 when it collects no tests: make fails on that too.
+python-test: python-env
+	CLOUDLOOP_BIN_DIR=$(abspath $(BIN)) $(VENV)/bin/python -m pytest -q -p no:cacheprovider python/tests
 
 # The fuzz target builds on stable; running it over the committed seeds is a smoke test.
 # Real fuzzing: RUSTC_BOOTSTRAP=1 cargo fuzz run package fuzz/corpus/package fuzz/corpus-seed
@@ -34,13 +50,13 @@ demo: build
 		--size $(DEMO_SIZE) --fov 28 --out $(OUT)/frames --gif $(OUT)/cloud.gif
 	@echo "demo: package $(OUT)/steady.cloudloop, frames $(OUT)/frames/, animation $(OUT)/cloud.gif"
 
-bench:
-	$(CARGO) build --release --workspace --bins
-	$(CARGO) run --release -p cloudloop-bench -- --full
+bench: python-env
+	$(CARGO) build --release --workspace --bins --lib
+	CLOUDLOOP_PYTHON=$(abspath $(VENV))/bin/python $(CARGO) run --release -p cloudloop-bench -- --full
 
-bench-quick:
-	$(CARGO) build --release --workspace --bins
-	$(CARGO) run --release -p cloudloop-bench -- --quick
+bench-quick: python-env
+	$(CARGO) build --release --workspace --bins --lib
+	CLOUDLOOP_PYTHON=$(abspath $(VENV))/bin/python $(CARGO) run --release -p cloudloop-bench -- --quick
 
 fmt:
 	$(CARGO) fmt --all

@@ -60,16 +60,20 @@ fn bake(
     };
     let mut patterns = Vec::with_capacity(given.len());
     for p in &given {
-        let s = p.to_str().ok_or_else(|| {
-            error(py, format!("{}: the path is not valid UTF-8", p.display()))
-        })?;
+        let s = p
+            .to_str()
+            .ok_or_else(|| error(py, format!("{}: the path is not valid UTF-8", p.display())))?;
         patterns.push(s.to_owned());
     }
     let inputs = expand_inputs(&patterns).map_err(|e| to_py(py, &e))?;
     if let Some(i) = inputs.iter().find(|i| same_file(i, &out)) {
         return Err(error(
             py,
-            format!("{}: the output is also an input ({})", out.display(), i.display()),
+            format!(
+                "{}: the output is also an input ({})",
+                out.display(),
+                i.display()
+            ),
         ));
     }
     let mut opts = BakeOptions::default();

@@ -94,7 +94,9 @@ impl Package {
             .detach(|| cloudloop_player::player::source_plane_f32(pkg, i, c))
             .map_err(|e| to_py(py, &e))?;
         let [x, y, z] = pkg.dims();
-        Ok(PyArray1::from_vec(py, values).reshape([z, y, x])?.into_any())
+        Ok(PyArray1::from_vec(py, values)
+            .reshape([z, y, x])?
+            .into_any())
     }
 
     /// Check every checksum and decode every chunk; raises `cloudloop.Error` listing the damage.
