@@ -157,6 +157,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         None => r.note("samples/ not found: the shipped-sample rows are skipped"),
     }
     ctx.player(&mut r)?;
+    ctx.embed(&mut r)?;
     ctx.blend(&mut r)?;
     ctx.render(&mut r, samples.as_deref())?;
     ctx.scaling(&mut r)?;

@@ -1,12 +1,13 @@
 //! The sections of the table, one file per stage, in the order they run: machine limits (here),
 //! `workload`, `distance` (eq. 1), `attenuation` (eq. 3), `bake` (end to end, as a child
-//! process), `player`, `blend` (eq. 5 vs eq. 6), the renderer (here, measured by
-//! `crate::render`), and `scaling`.
+//! process), `player`, `embed` (the C API and the Python iterator against the player), `blend`
+//! (eq. 5 vs eq. 6), the renderer (here, measured by `crate::render`), and `scaling`.
 
 mod attenuation;
 mod bake;
 mod blend;
 mod distance;
+mod embed;
 mod player;
 mod scaling;
 mod workload;
