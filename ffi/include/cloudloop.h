@@ -244,6 +244,20 @@ void cl_package_dims(const struct cl_package *pkg, uint32_t *dims);
 int cl_package_get_info(const struct cl_package *pkg,
                         struct cl_package_info *info);
 
+// Decode source frame `frame`, channel `channel` (0 density, 1 attenuation) as stored
+// (quantized, `bits` per value, z-major, x fastest) into `out`, which holds `bytes` bytes:
+// exactly dims[0]*dims[1]*dims[2]*bits/8, else `CL_ERR_SIZE`. For crossfading on the GPU:
+// upload sources `a` and `b` of each `cl_frame` and blend with its `w` in the shader. Checks
+// the chunks' checksums (`CL_ERR_DAMAGED`).
+//
+// # Safety
+// `pkg` is NULL or a live handle; `out` is NULL or holds `bytes` writable bytes.
+int cl_package_source_plane(const struct cl_package *pkg,
+                            uint32_t frame,
+                            uint32_t channel,
+                            uint8_t *out,
+                            size_t bytes);
+
 // Fill `*opts` with the defaults (seed 0, start 0, linear blend, one thread per core, the
 // package as opened, raw CRC checks on) and set its `struct_size`. NULL is a no-op.
 //

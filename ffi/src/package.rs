@@ -218,3 +218,57 @@ fn describe(p: &Package) -> cl_package_info {
         index_to_world: m.index_to_world,
     }
 }
+
+/// Decode source frame `frame`, channel `channel` (0 density, 1 attenuation) as stored
+/// (quantized, `bits` per value, z-major, x fastest) into `out`, which holds `bytes` bytes:
+/// exactly dims[0]*dims[1]*dims[2]*bits/8, else `CL_ERR_SIZE`. For crossfading on the GPU:
+/// upload sources `a` and `b` of each `cl_frame` and blend with its `w` in the shader. Checks
+/// the chunks' checksums (`CL_ERR_DAMAGED`).
+///
+/// # Safety
+/// `pkg` is NULL or a live handle; `out` is NULL or holds `bytes` writable bytes.
+#[no_mangle]
+pub unsafe extern "C" fn cl_package_source_plane(
+    pkg: *const cl_package,
+    frame: u32,
+    channel: u32,
+    out: *mut u8,
+    bytes: usize,
+) -> c_int {
+    const CALL: &str = "cl_package_source_plane";
+    guard(CALL, || {
+        // SAFETY: the caller's contract.
+        let p = &unsafe { deref(pkg, CALL, "pkg") }?.pkg;
+        if out.is_null() {
+            return Err(Failure::null(CALL, "out"));
+        }
+        let path = p.path().display();
+        if frame as usize >= p.frames() || channel > 1 {
+            return Err(Failure::new(
+                CL_ERR_ARGUMENT,
+                format!(
+                    "{path}: {CALL}: frame {frame} channel {channel} does not exist (frames \
+                     0..{}, channels 0..2)",
+                    p.frames()
+                ),
+            ));
+        }
+        let want = p.plane_len(channel as usize);
+        if bytes != want {
+            return Err(Failure::new(
+                CL_ERR_SIZE,
+                format!("{path}: {CALL}: a buffer of {bytes} bytes, the plane has {want}"),
+            ));
+        }
+        // SAFETY: non-NULL and `bytes` writable bytes (caller's contract).
+        let dst = unsafe { std::slice::from_raw_parts_mut(out, bytes) };
+        let mut dec = cloudloop_format::Decoder::new().map_err(|e| {
+            Failure::new(
+                crate::error::CL_ERR_IO,
+                format!("{path}: {CALL}: cannot create a zstd decoder: {e}"),
+            )
+        })?;
+        p.decode_plane(&mut dec, frame as usize, channel as usize, dst)?;
+        Ok(())
+    })
+}

@@ -297,3 +297,43 @@ fn version_strings() {
     let v = unsafe { CStr::from_ptr(cl_version() as *const c_char) };
     assert_eq!(v.to_str().unwrap(), env!("CARGO_PKG_VERSION"));
 }
+
+#[test]
+fn source_planes_are_the_stored_frames() {
+    let path = &common::packages().zstd;
+    let pkg = open(path);
+    let rust = cloudloop_format::Package::open(path).unwrap();
+    let n = rust.plane_len(1);
+    let mut buf = vec![0u8; n];
+    // SAFETY (whole test): valid pointers and lengths.
+    unsafe {
+        assert_eq!(
+            cl_package_source_plane(pkg, 3, 1, buf.as_mut_ptr(), n),
+            CL_OK,
+            "{}",
+            last()
+        );
+        let mut want = vec![0u8; n];
+        let mut dec = cloudloop_format::Decoder::new().unwrap();
+        rust.decode_plane(&mut dec, 3, 1, &mut want).unwrap();
+        assert_eq!(buf, want);
+        assert_eq!(
+            cl_package_source_plane(pkg, 3, 1, buf.as_mut_ptr(), n - 1),
+            CL_ERR_SIZE
+        );
+        let frames = rust.frames() as u32;
+        assert_eq!(
+            cl_package_source_plane(pkg, frames, 0, buf.as_mut_ptr(), n),
+            CL_ERR_ARGUMENT
+        );
+        assert_eq!(
+            cl_package_source_plane(pkg, 0, 2, buf.as_mut_ptr(), n),
+            CL_ERR_ARGUMENT
+        );
+        assert_eq!(
+            cl_package_source_plane(pkg, 0, 0, ptr::null_mut(), n),
+            CL_ERR_NULL
+        );
+        cl_package_close(pkg);
+    }
+}

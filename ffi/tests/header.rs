@@ -32,6 +32,7 @@ fn committed_header_is_what_cbindgen_generates() {
         "cl_package_frames",
         "cl_package_dims",
         "cl_package_get_info",
+        "cl_package_source_plane",
         "cl_player_new",
         "cl_player_new_with",
         "cl_player_next",

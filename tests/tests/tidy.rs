@@ -104,9 +104,10 @@ const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
     ),
     (
         "ffi/src/package.rs",
-        15,
+        18,
         "the C ABI: `unsafe extern \"C\"` cl_package_* entry points taking raw pointers, their \
-         NULL-checked dereferences, and Box::from_raw of a handle in cl_package_close",
+         NULL-checked dereferences, the caller's buffer of cl_package_source_plane as a slice, \
+         and Box::from_raw of a handle in cl_package_close",
     ),
     (
         "ffi/src/player.rs",
