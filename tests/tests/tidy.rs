@@ -3,7 +3,8 @@
 //! * `format` depends on no thread pool and no CLI crate; the `player` library with
 //!   `default-features = false` depends on no CLI, image or bake crate (resolved graphs, from
 //!   `cargo tree`).
-//! * The `unsafe` sites of non-test code are exactly those of [`UNSAFE_ALLOWLIST`].
+//! * The `unsafe` sites of non-test code (workspace members and [`OUTSIDE_WORKSPACE`]) are
+//!   exactly those of [`UNSAFE_ALLOWLIST`].
 //! * Every subcommand of every workspace binary (from its `--help`) appears in README.md.
 //! * Every workspace member except [`README_EXEMPT`] has a README.md.
 //! * No non-test source file has more than [`MAX_LINES`] lines before its `#[cfg(test)]`.
@@ -116,7 +117,20 @@ const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
          NULL-checked dereferences, the caller's float buffers of cl_player_next_f32 as \
          slices, and Box::from_raw of a handle in cl_player_free",
     ),
+    (
+        "python/src/arrays.rs",
+        1,
+        "the read-only zero-copy numpy view of a plane (numpy's PyArray1::borrow_from_array), \
+         its owner kept alive as the array's base",
+    ),
 ];
+
+/// Source folders outside the workspace whose code the `unsafe` and line rules also cover:
+/// (folder, why it is outside). `fuzz/` is not among them: it is test code.
+const OUTSIDE_WORKSPACE: &[(&str, &str)] = &[(
+    "python/src",
+    "the PyO3 crate, built by maturin (`pip install ./python`), not by cargo test",
+)];
 
 /// Workspace members that need no README: internal test and benchmark crates.
 const README_EXEMPT: &[(&str, &str)] = &[
@@ -348,6 +362,9 @@ impl Workspace {
         let mut files = Vec::new();
         for m in &self.members {
             walk_rs(&self.root, &m.dir, &mut files);
+        }
+        for (dir, _why) in OUTSIDE_WORKSPACE {
+            walk_rs(&self.root, Path::new(dir), &mut files);
         }
         files.retain(|f| !f.components().any(|c| c.as_os_str() == "tests"));
         files.sort();
