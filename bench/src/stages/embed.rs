@@ -77,7 +77,15 @@ fn build_c(tmp: &Path) -> anyhow::Result<PathBuf> {
         .arg(root().join("ffi/include"))
         .arg(root().join("ffi/examples/bench.c"))
         .arg(&lib)
-        .args(["-lpthread", "-ldl", "-lm", "-lgcc_s", "-lrt", "-lutil", "-o"])
+        .args([
+            "-lpthread",
+            "-ldl",
+            "-lm",
+            "-lgcc_s",
+            "-lrt",
+            "-lutil",
+            "-o",
+        ])
         .arg(&exe)
         .output()
         .context("running the C compiler")?;
