@@ -92,8 +92,12 @@ fn rust_exponents(c: &str) -> String {
 
 /// Build libcloudloop.a (the test harness builds only the rlib) and return its path.
 fn static_lib() -> PathBuf {
+    let mut args = vec!["build", "-p", "cloudloop-ffi", "--lib"];
+    if !cfg!(debug_assertions) {
+        args.push("--release"); // `cargo test --release`: the library beside this binary
+    }
     let status = Command::new(env!("CARGO"))
-        .args(["build", "-p", "cloudloop-ffi", "--lib"])
+        .args(&args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .status()
         .expect("run cargo build -p cloudloop-ffi");
