@@ -7,6 +7,7 @@
  * Each rep makes a new player (default options, SEED), plays WARMUP frames, then times FRAMES
  * frames; prints the best rep's seconds per frame: "next S next_f32 S".
  */
+#define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c11 */
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>

@@ -15,12 +15,46 @@ use crate::errors::{error, to_py};
 #[pyclass(frozen, module = "cloudloop")]
 pub(crate) struct Player {
     player: Mutex<RustPlayer>,
+    spare: Arc<Spare>,
 }
 
 impl Player {
     pub(crate) fn new(p: RustPlayer) -> Player {
         Player {
             player: Mutex::new(p),
+            spare: Arc::default(),
+        }
+    }
+}
+
+/// Plane buffers of dropped frames, reused for the copies of later ones: a fresh multi-MiB
+/// allocation per frame costs its page faults every time (they doubled the per-frame cost of
+/// zstd frames at 128^3 in `make bench`).
+#[derive(Default)]
+struct Spare(Mutex<Vec<Box<[u8]>>>);
+
+/// Buffers kept: two planes of a few frames alive at once.
+const SPARE_BUFFERS: usize = 8;
+
+impl Spare {
+    fn copy_of(&self, bytes: &[u8]) -> Box<[u8]> {
+        let reused = self.0.lock().ok().and_then(|mut v| {
+            let i = v.iter().position(|b| b.len() == bytes.len())?;
+            Some(v.swap_remove(i))
+        });
+        match reused {
+            Some(mut b) => {
+                b.copy_from_slice(bytes);
+                b
+            }
+            None => bytes.into(),
+        }
+    }
+    fn give_back(&self, b: Box<[u8]>) {
+        if let Ok(mut v) = self.0.lock() {
+            if v.len() < SPARE_BUFFERS {
+                v.push(b);
+            }
         }
     }
 }
@@ -44,6 +78,19 @@ pub(crate) struct Frame {
     planes: [Plane; 2],
     channels: [ChannelInfo; 2],
     dims: [usize; 3],
+    spare: Arc<Spare>,
+}
+
+impl Drop for Frame {
+    /// The frame's copies go back to its player once nothing views them: the frame is the base
+    /// of every array over its planes, so it is dropped only after the last of them.
+    fn drop(&mut self) {
+        for p in &mut self.planes {
+            if let Plane::Owned(b) = std::mem::replace(p, Plane::Map(0)) {
+                self.spare.give_back(b);
+            }
+        }
+    }
 }
 
 impl Frame {
@@ -159,6 +206,7 @@ impl Player {
             .lock()
             .map_err(|_| error(py, "the player failed in another thread"))?;
         let player: &mut RustPlayer = &mut guard;
+        let spare = &self.spare;
         let made = py.detach(|| {
             let pkg = player.shared_package().clone();
             let f = player.next_frame()?;
@@ -170,7 +218,7 @@ impl Player {
                 if in_map {
                     Plane::Map(f.spec.a as usize)
                 } else {
-                    Plane::Owned(bytes.into())
+                    Plane::Owned(spare.copy_of(bytes))
                 }
             };
             let planes = [plane(0, f.density), plane(1, f.attenuation)];
@@ -180,6 +228,7 @@ impl Player {
                 channels: [f.density_channel, f.attenuation_channel],
                 dims: f.dims,
                 pkg,
+                spare: spare.clone(),
             })
         });
         made.map_err(|e| to_py(py, &e))
