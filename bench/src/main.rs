@@ -195,6 +195,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     }
     ctx.player(&mut r)?;
     ctx.export(&mut r)?;
+    ctx.embed(&mut r)?;
     ctx.blend(&mut r)?;
     ctx.loops(&mut r)?;
     ctx.render(&mut r, samples.as_deref())?;

@@ -3,7 +3,8 @@
 //! * `format` depends on no thread pool and no CLI crate; the `player` library with
 //!   `default-features = false` depends on no CLI, image or bake crate (resolved graphs, from
 //!   `cargo tree`).
-//! * The `unsafe` sites of non-test code are exactly those of [`UNSAFE_ALLOWLIST`].
+//! * The `unsafe` sites of non-test code (workspace members and [`OUTSIDE_WORKSPACE`]) are
+//!   exactly those of [`UNSAFE_ALLOWLIST`].
 //! * Every subcommand of every workspace binary (from its `--help`) appears in README.md.
 //! * Every workspace member except [`README_EXEMPT`] has a README.md.
 //! * No non-test source file has more than [`MAX_LINES`] lines before its `#[cfg(test)]`.
@@ -65,6 +66,21 @@ const DEPENDENCY_RULES: &[DepRule] = &[
         ],
         why: "the lean player an engine links has no CLI, image or bake crate",
     },
+    DepRule {
+        package: "cloudloop-ffi",
+        features: Features::All,
+        forbidden: &[
+            "clap",
+            "png",
+            "gif",
+            "vdb-rs",
+            "cloudloop-bake",
+            "cloudloop-preview",
+            "cloudloop-synth",
+            "cloudloop-cli",
+        ],
+        why: "libcloudloop, linked into engines, is the lean player and nothing else",
+    },
 ];
 
 /// Every file of non-test code that contains `unsafe`: (path from the repository root, number
@@ -81,7 +97,40 @@ const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
         "the SIGBUS handler of cloudloop-play: async-signal-safe write(2) and _exit(2), and \
          installing it with sigaction(2)",
     ),
+    (
+        "ffi/src/lib.rs",
+        6,
+        "the C ABI's pointer helpers: `deref`/`deref_mut` (NULL-checked raw pointer to \
+         reference) and `c_path` (a NUL-terminated C string)",
+    ),
+    (
+        "ffi/src/package.rs",
+        18,
+        "the C ABI: `unsafe extern \"C\"` cl_package_* entry points taking raw pointers, their \
+         NULL-checked dereferences, the caller's buffer of cl_package_source_plane as a slice, \
+         and Box::from_raw of a handle in cl_package_close",
+    ),
+    (
+        "ffi/src/player.rs",
+        20,
+        "the C ABI: `unsafe extern \"C\"` cl_player_* entry points taking raw pointers, their \
+         NULL-checked dereferences, the caller's float buffers of cl_player_next_f32 as \
+         slices, and Box::from_raw of a handle in cl_player_free",
+    ),
+    (
+        "python/src/arrays.rs",
+        1,
+        "the read-only zero-copy numpy view of a plane (numpy's PyArray1::borrow_from_array), \
+         its owner kept alive as the array's base",
+    ),
 ];
+
+/// Source folders outside the workspace whose code the `unsafe` and line rules also cover:
+/// (folder, why it is outside). `fuzz/` is not among them: it is test code.
+const OUTSIDE_WORKSPACE: &[(&str, &str)] = &[(
+    "python/src",
+    "the PyO3 crate, built by maturin (`pip install ./python`), not by cargo test",
+)];
 
 /// Workspace members that need no README: internal test and benchmark crates.
 const README_EXEMPT: &[(&str, &str)] = &[
@@ -313,6 +362,9 @@ impl Workspace {
         let mut files = Vec::new();
         for m in &self.members {
             walk_rs(&self.root, &m.dir, &mut files);
+        }
+        for (dir, _why) in OUTSIDE_WORKSPACE {
+            walk_rs(&self.root, Path::new(dir), &mut files);
         }
         files.retain(|f| !f.components().any(|c| c.as_os_str() == "tests"));
         files.sort();

@@ -1,14 +1,16 @@
 //! The sections of the table, one file per stage, in the order they run: machine limits (here),
 //! `workload`, `distance` (eq. 1), `attenuation` (eq. 3), `bake` (end to end, as a child
-//! process), `player`, `export` (.vdb/.nvdb frames), `blend` (eq. 5 vs eq. 6), `loops`
-//! (seamless loops vs a half-offset crossfade loop), the renderer (here, measured by
-//! `crate::render`), `scaling`, and `build_step` (`--if-changed` against the bake).
+//! process), `player`, `export` (.vdb/.nvdb frames), `embed` (the C API and the Python
+//! iterator against the player), `blend` (eq. 5 vs eq. 6), `loops` (seamless loops vs a
+//! half-offset crossfade loop), the renderer (here, measured by `crate::render`), `scaling`, and
+//! `build_step` (`--if-changed` against the bake).
 
 mod attenuation;
 mod bake;
 mod blend;
 mod build_step;
 mod distance;
+mod embed;
 mod export;
 mod loops;
 mod player;
