@@ -219,9 +219,82 @@ fn a_frame_file_never_overwrites_the_input_package() {
             "vdb",
         ],
     );
+    // Refused before any work by the frame-folder check (the package has one of our names).
     assert!(
-        err.contains("refusing to overwrite the input package"),
+        err.contains("frame_000000.vdb") && err.contains("refusing to overwrite"),
         "{err}"
     );
     assert_eq!(std::fs::read(&pkg).unwrap(), before);
+}
+
+/// `loop --out --format vdb|nvdb` (issue 11): one file per frame of the period, exactly L of
+/// them, and the reference tools read them: pyopenvdb checks every value of a loop frame against
+/// the same loop's npy export, nanovdb_validate passes both grids of every NanoVDB frame.
+#[test]
+fn loop_frames_export_as_vdb_and_nanovdb() {
+    let dir = tempdir();
+    let pkg = dir.path().join("a.cloudloop");
+    run_ok(
+        "cloudloop-bake",
+        &[s(&sample("mantaflow-steady")), "-o", s(&pkg), "-q"],
+    );
+    const L: usize = 60;
+    for format in ["npy", "vdb", "nvdb"] {
+        let out = dir.path().join(format);
+        run_ok(
+            "cloudloop-play",
+            &[
+                "loop",
+                s(&pkg),
+                "--length",
+                &L.to_string(),
+                "--out",
+                s(&out),
+                "--format",
+                format,
+            ],
+        );
+        let files = std::fs::read_dir(&out).unwrap().count();
+        let per_frame = if format == "npy" { 2 } else { 1 };
+        assert_eq!(files, L * per_frame, "{format}: one period of {L} frames");
+    }
+    let a = Package::open(&pkg).unwrap();
+    let ma = a.meta();
+    let [nx, ny, nz] = a.dims();
+    for l in [0, 29, L - 1] {
+        let spec = format!(
+            r#"{{"dims": [{nx}, {ny}, {nz}], "origin": {:?}, "density": "{}",
+                "transmittance": "{}", "index_to_world": {:?}, "half": false}}"#,
+            ma.index_origin,
+            s(&dir.path().join(format!("npy/density_{l:06}.npy"))),
+            s(&dir.path().join(format!("npy/attenuation_{l:06}.npy"))),
+            grid_index_to_world(&ma.index_to_world, ma.index_origin),
+        );
+        let out = Command::new("/usr/bin/python3")
+            .arg(root().join("vdbout/tools/check_vdb.py"))
+            .arg(dir.path().join(format!("vdb/frame_{l:06}.vdb")))
+            .arg(&spec)
+            .output()
+            .expect("/usr/bin/python3 (Debian python3-openvdb; .ci/run installs it)");
+        assert!(
+            out.status.success(),
+            "loop frame {l}: pyopenvdb check failed:\n{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    for l in 0..L {
+        let v = Command::new("/usr/bin/nanovdb_validate")
+            .arg("-v")
+            .arg(dir.path().join(format!("nvdb/frame_{l:06}.nvdb")))
+            .output()
+            .expect("nanovdb_validate (Debian libnanovdb-tools; .ci/run installs it)");
+        let text =
+            String::from_utf8_lossy(&v.stdout).into_owned() + &String::from_utf8_lossy(&v.stderr);
+        assert_eq!(
+            text.matches(": passed").count(),
+            2,
+            "loop frame {l}: {text}"
+        );
+    }
 }
