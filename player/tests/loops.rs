@@ -163,7 +163,7 @@ fn impossible_lengths_exit_1_naming_the_nearest() {
     // The trace may not overwrite the package; usage errors exit 2.
     let r = play(&["loop", s(&pkg), "--length", "24", "--trace", s(&pkg)]);
     assert_eq!(r.status.code(), Some(1));
-    assert!(text(&r.stderr).contains("would overwrite the package"));
+    assert!(text(&r.stderr).contains("is the same file as the package"));
     assert!(Package::open(&pkg).is_ok());
     let r = play(&["loop", s(&pkg)]);
     assert_eq!(r.status.code(), Some(2));
