@@ -193,21 +193,6 @@ fn summary_text(s: &BakeSummary) -> String {
 /// that the frame counts derived from it cannot overflow.
 const MAX_INTERVAL: usize = 1_000_000;
 
-/// Normalise the sun direction in f64, so any finite nonzero length works (an f32 square of
-/// 1e30 overflows, one of 1e-30 underflows). The bake normalises again (a no-op then).
-fn unit_sun(s: [f32; 3]) -> anyhow::Result<[f32; 3]> {
-    let v = s.map(f64::from);
-    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    if !(n.is_finite() && n > 0.0) {
-        return Err(Usage(format!(
-            "--sun {},{},{}: the direction must be finite and nonzero",
-            s[0], s[1], s[2]
-        ))
-        .into());
-    }
-    Ok(v.map(|c| (c / n) as f32))
-}
-
 /// The option checks of the module docs that need no file.
 fn check_options(args: &Args) -> anyhow::Result<()> {
     let levels = zstd::compression_level_range();
@@ -227,6 +212,8 @@ fn check_options(args: &Args) -> anyhow::Result<()> {
         ))
         .into());
     }
+    // A usable sun (a usage error here; the pipeline normalises it, in f64).
+    pipeline::normalise_sun(args.sun).map_err(|e| Usage(e.to_string()))?;
     if let Some(d) = args.raw_dims {
         if d.contains(&0) {
             return Err(Usage(format!(
@@ -322,7 +309,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             },
         }),
         clamp: args.clamp,
-        sun: unit_sun(args.sun)?,
+        sun: args.sun,
         extinction: args.extinction,
         transition: t,
         codec: match args.codec {

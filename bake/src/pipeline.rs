@@ -161,16 +161,18 @@ pub fn choose_chunk_slices(dims: [usize; 3], bytes_per_voxel: usize) -> usize {
         .clamp(1, dims[2].max(1))
 }
 
-/// Normalise the sun direction, refusing zero or non-finite vectors.
+/// Normalise the sun direction in f64, so any finite nonzero length works (the f32 square of a
+/// component of 1e30 overflows, one of 1e-30 underflows), refusing zero or non-finite vectors.
 pub fn normalise_sun(s: [f32; 3]) -> Result<[f32; 3], BakeError> {
-    let n = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
-    if !n.is_finite() || n < 1e-6 {
+    let v = s.map(f64::from);
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if !(n.is_finite() && n > 0.0) {
         return Err(BakeError::Options(format!(
-            "--sun {},{},{} is not a usable direction",
+            "--sun {},{},{}: the direction must be finite and nonzero",
             s[0], s[1], s[2]
         )));
     }
-    Ok(s.map(|v| v / n))
+    Ok(v.map(|c| (c / n) as f32))
 }
 
 /// The `tool_version` this bake records (`cloudloop-bake X.Y.Z`).

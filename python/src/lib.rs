@@ -14,6 +14,7 @@ use std::sync::Arc;
 use pyo3::prelude::*;
 use pyo3::types::PyList;
 
+use cloudloop_bake::incremental::Outcome;
 use cloudloop_bake::ingest::expand_inputs;
 use cloudloop_bake::pipeline::{self, BakeOptions, Silent};
 use cloudloop_format::{atomic::same_file, Codec, OpenOptions, ReadMode};
@@ -108,7 +109,19 @@ fn bake(
     let summary = py
         .detach(|| pipeline::bake(&inputs, &out, &opts, &Silent))
         .map_err(|e| to_py(py, &e))?;
-    json_to_py(py, &summary)
+    // The same JSON as `cloudloop-bake --json` (up_to_date, inputs included).
+    let report = Outcome::Baked {
+        summary: Box::new(summary),
+        reason: None,
+    }
+    .to_json(&out, &inputs)
+    .map_err(|e| {
+        error(
+            py,
+            format!("{}: cannot encode the summary: {e}", out.display()),
+        )
+    })?;
+    json_to_py(py, &report)
 }
 
 /// Open and validate a package. `mode="map"` (default) memory-maps it; `mode="read"` reads the
