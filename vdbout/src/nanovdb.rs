@@ -159,18 +159,8 @@ impl Stats {
 
 fn leaf_stats(l: &Leaf, values: &[f32; LEAF_VOXELS]) -> Stats {
     let mut s = Stats::new();
-    for (w, &word) in l.mask.iter().enumerate() {
-        let mut bits = word;
-        while bits != 0 {
-            let i = w * 64 + bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            let q = [
-                l.origin[0] + (i >> 6) as i32,
-                l.origin[1] + ((i >> 3) & 7) as i32,
-                l.origin[2] + (i & 7) as i32,
-            ];
-            s.add(q, values[i]);
-        }
+    for (i, q) in l.active_voxels() {
+        s.add(q, values[i]);
     }
     s
 }

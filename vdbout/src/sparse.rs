@@ -31,6 +31,27 @@ impl Leaf {
     pub fn active(&self) -> u32 {
         self.mask.iter().map(|w| w.count_ones()).sum()
     }
+
+    /// The active voxels in mask order: `(offset in the leaf, index-space coordinate)`, offset
+    /// `i = x·64 + y·8 + z` of the leaf (OpenVDB's leaf layout, z fastest).
+    pub fn active_voxels(&self) -> impl Iterator<Item = (usize, [i32; 3])> + '_ {
+        self.mask.iter().enumerate().flat_map(move |(w, &word)| {
+            let mut bits = word;
+            std::iter::from_fn(move || {
+                if bits == 0 {
+                    return None;
+                }
+                let i = w * 64 + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let q = [
+                    self.origin[0] + (i >> 6) as i32,
+                    self.origin[1] + ((i >> 3) & 7) as i32,
+                    self.origin[2] + (i & 7) as i32,
+                ];
+                Some((i, q))
+            })
+        })
+    }
 }
 
 /// Origin of the node of `log2_total` voxels per axis (3: leaf, 7: lower, 12: upper) holding `q`.
@@ -78,24 +99,12 @@ pub(crate) fn active_bbox(leaves: &[Leaf]) -> Option<([i32; 3], [i32; 3], u64)> 
     let mut lo = [i32::MAX; 3];
     let mut hi = [i32::MIN; 3];
     let mut n = 0u64;
-    for l in leaves {
-        for (w, &word) in l.mask.iter().enumerate() {
-            let mut bits = word;
-            while bits != 0 {
-                let i = w * 64 + bits.trailing_zeros() as usize;
-                bits &= bits - 1;
-                let q = [
-                    l.origin[0] + (i >> 6) as i32,
-                    l.origin[1] + ((i >> 3) & 7) as i32,
-                    l.origin[2] + (i & 7) as i32,
-                ];
-                for a in 0..3 {
-                    lo[a] = lo[a].min(q[a]);
-                    hi[a] = hi[a].max(q[a]);
-                }
-                n += 1;
-            }
+    for (_, q) in leaves.iter().flat_map(Leaf::active_voxels) {
+        for a in 0..3 {
+            lo[a] = lo[a].min(q[a]);
+            hi[a] = hi[a].max(q[a]);
         }
+        n += 1;
     }
     (n > 0).then_some((lo, hi, n))
 }
