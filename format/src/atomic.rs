@@ -418,16 +418,7 @@ pub fn same_file(a: impl AsRef<Path>, b: impl AsRef<Path>) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The pid of a process that has exited (and been reaped).
-    pub(crate) fn dead_pid() -> u32 {
-        let mut child = std::process::Command::new("true")
-            .spawn()
-            .expect("spawn true");
-        let pid = child.id();
-        child.wait().expect("wait");
-        pid
-    }
+    use crate::testing::dead_pid;
 
     fn names(dir: &Path) -> Vec<String> {
         let mut v: Vec<String> = std::fs::read_dir(dir)

@@ -168,3 +168,14 @@ pub fn write_test_package(path: &Path, spec: &TestSpec) -> crate::Result<Vec<[Ve
     w.finish(&d, &test_transitions(spec.frames), Some(&summaries))?;
     Ok(planes)
 }
+
+/// The pid of a process that has exited and been reaped (`true` run to completion): a pid no
+/// live process holds right now, for stale-temp-file tests.
+pub fn dead_pid() -> u32 {
+    let mut child = std::process::Command::new("true")
+        .spawn()
+        .expect("spawn true");
+    let pid = child.id();
+    child.wait().expect("wait");
+    pid
+}

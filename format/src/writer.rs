@@ -362,17 +362,7 @@ impl PackageWriter {
 #[cfg(test)]
 mod tests {
     use crate::atomic::{may_be_running, temp_name};
-    use crate::testing::{write_test_package, TestSpec};
-
-    /// The pid of a process that has exited (and been reaped).
-    fn dead_pid() -> u32 {
-        let mut child = std::process::Command::new("true")
-            .spawn()
-            .expect("spawn true");
-        let pid = child.id();
-        child.wait().expect("wait");
-        pid
-    }
+    use crate::testing::{dead_pid, write_test_package, TestSpec};
 
     #[test]
     #[cfg(target_os = "linux")]

@@ -97,3 +97,70 @@ pub fn npy_f32(dims: [usize; 3], data: &[f32]) -> Vec<u8> {
     }
     out
 }
+
+/// Voxel counts [nx, ny, nz] of the small smooth frames of [`write_smooth_frames`].
+pub const SMOOTH_DIMS: [usize; 3] = [6, 5, 4];
+/// How many frames [`write_smooth_frames`] writes.
+pub const SMOOTH_FRAMES: usize = 16;
+
+/// A smooth, positive density that repeats every 8 frames (so a loop has good leaps).
+pub fn smooth_density(t: usize, x: usize, y: usize, z: usize) -> f32 {
+    let phase = t as f32 * std::f32::consts::TAU / 8.0;
+    0.3 + 0.2 * (0.9 * x as f32 + 0.4 * y as f32 + 0.3 * z as f32 + phase).sin()
+}
+
+/// Frame `t` of [`smooth_density`] over `dims`, x fastest.
+pub fn smooth_frame(t: usize, dims: [usize; 3]) -> Vec<f32> {
+    let mut v = Vec::with_capacity(dims.iter().product());
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                v.push(smooth_density(t, x, y, z));
+            }
+        }
+    }
+    v
+}
+
+/// The file name of smooth frame `t`: `frame_0001.npy` for t = 0.
+pub fn smooth_frame_name(t: usize) -> String {
+    format!("frame_{:04}.npy", t + 1)
+}
+
+/// Write the [`SMOOTH_FRAMES`] smooth npy frames of [`SMOOTH_DIMS`] voxels into `dir` (created).
+pub fn write_smooth_frames(dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    for t in 0..SMOOTH_FRAMES {
+        std::fs::write(
+            dir.join(smooth_frame_name(t)),
+            npy_f32(SMOOTH_DIMS, &smooth_frame(t, SMOOTH_DIMS)),
+        )
+        .unwrap();
+    }
+}
+
+/// Voxel counts of the frames of [`write_slow_frames`].
+pub const SLOW_DIMS: [usize; 3] = [64, 64, 64];
+/// How many frames [`write_slow_frames`] writes.
+pub const SLOW_FRAMES: usize = 40;
+
+/// Frames big enough that a bake takes a while (64³ × 40 raw little-endian f32, 40 MiB), named
+/// `slow_000.raw`, ...: for tests that interrupt a running bake.
+pub fn write_slow_frames(dir: &Path) {
+    let [nx, ny, nz] = SLOW_DIMS;
+    let mut bytes = Vec::with_capacity(nx * ny * nz * 4);
+    for t in 0..SLOW_FRAMES {
+        bytes.clear();
+        let phase = t as f32 * std::f32::consts::TAU / 10.0;
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let v = 0.5 + 0.5 * (0.11 * x as f32 + 0.07 * y as f32 + phase).sin()
+                        - 0.004 * z as f32;
+                    bytes.extend(v.max(0.0).to_le_bytes());
+                }
+            }
+        }
+        std::fs::write(dir.join(format!("slow_{t:03}.raw")), &bytes).unwrap();
+    }
+}

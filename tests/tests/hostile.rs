@@ -14,37 +14,15 @@ use cloudloop_tests::*;
 
 const BAKE: &str = "cloudloop-bake";
 /// Small npy frames: [nx, ny, nz].
-const DIMS: [usize; 3] = [6, 5, 4];
-const FRAMES: usize = 16;
-
-/// A smooth, positive density that repeats every 8 frames (so the loop has good leaps).
-fn density(t: usize, x: usize, y: usize, z: usize) -> f32 {
-    let phase = t as f32 * std::f32::consts::TAU / 8.0;
-    0.3 + 0.2 * (0.9 * x as f32 + 0.4 * y as f32 + 0.3 * z as f32 + phase).sin()
-}
-
-fn frame_values(t: usize, dims: [usize; 3]) -> Vec<f32> {
-    let mut v = Vec::with_capacity(dims.iter().product());
-    for z in 0..dims[2] {
-        for y in 0..dims[1] {
-            for x in 0..dims[0] {
-                v.push(density(t, x, y, z));
-            }
-        }
-    }
-    v
-}
-
-fn frame_name(t: usize) -> String {
-    format!("frame_{:04}.npy", t + 1)
-}
+const DIMS: [usize; 3] = SMOOTH_DIMS;
+const FRAMES: usize = SMOOTH_FRAMES;
 
 /// Write `n` valid npy frames into `dir`; `edit(t, values)` may change frame t first.
 fn write_npy_frames(dir: &Path, n: usize, mut edit: impl FnMut(usize, &mut Vec<f32>)) {
     for t in 0..n {
-        let mut v = frame_values(t, DIMS);
+        let mut v = smooth_frame(t, DIMS);
         edit(t, &mut v);
-        std::fs::write(dir.join(frame_name(t)), npy_f32(DIMS, &v)).unwrap();
+        std::fs::write(dir.join(smooth_frame_name(t)), npy_f32(DIMS, &v)).unwrap();
     }
 }
 
@@ -316,8 +294,8 @@ fn mismatched_dimensions() {
     write_npy_frames(inputs.path(), FRAMES, |_, _| {});
     let other = [6, 5, 3];
     std::fs::write(
-        inputs.path().join(frame_name(4)),
-        npy_f32(other, &frame_values(4, other)),
+        inputs.path().join(smooth_frame_name(4)),
+        npy_f32(other, &smooth_frame(4, other)),
     )
     .unwrap();
     let out = out_in(&outs);
@@ -355,7 +333,11 @@ fn too_few_frames_for_the_interval() {
 /// Explicit frame list of a folder written by `write_npy_frames`.
 fn frame_args(dir: &Path, n: usize) -> Vec<String> {
     (0..n)
-        .map(|t| dir.join(frame_name(t)).to_string_lossy().into_owned())
+        .map(|t| {
+            dir.join(smooth_frame_name(t))
+                .to_string_lossy()
+                .into_owned()
+        })
         .collect()
 }
 
@@ -371,7 +353,7 @@ fn dangling_symlink_frame() {
     let inputs = tempdir();
     let outs = tempdir();
     write_npy_frames(inputs.path(), FRAMES, |_, _| {});
-    let victim = inputs.path().join(frame_name(2));
+    let victim = inputs.path().join(smooth_frame_name(2));
     std::fs::remove_file(&victim).unwrap();
     std::os::unix::fs::symlink(inputs.path().join("gone.npy"), &victim).unwrap();
     let err = bake_list_fails(&frame_args(inputs.path(), FRAMES), &out_in(&outs));
@@ -384,7 +366,7 @@ fn folder_named_like_a_frame() {
     let inputs = tempdir();
     let outs = tempdir();
     write_npy_frames(inputs.path(), FRAMES, |_, _| {});
-    let victim = inputs.path().join(frame_name(0));
+    let victim = inputs.path().join(smooth_frame_name(0));
     std::fs::remove_file(&victim).unwrap();
     std::fs::create_dir(&victim).unwrap();
     let err = bake_list_fails(&frame_args(inputs.path(), FRAMES), &out_in(&outs));
@@ -399,7 +381,7 @@ fn unreadable_frame_inside_a_folder_is_an_error() {
     let inputs = tempdir();
     let outs = tempdir();
     write_npy_frames(inputs.path(), FRAMES, |_, _| {});
-    let victim = inputs.path().join(frame_name(5));
+    let victim = inputs.path().join(smooth_frame_name(5));
     std::fs::remove_file(&victim).unwrap();
     std::os::unix::fs::symlink(inputs.path().join("gone.npy"), &victim).unwrap();
     let out = out_in(&outs);
@@ -515,29 +497,6 @@ fn a_failing_bake_leaves_the_previous_package_untouched() {
     bake_fails(&[s(bad.path()), "-o", s(&out)], outs.path());
     assert_eq!(std::fs::read(&out).unwrap(), before);
     assert_eq!(listing(outs.path()), ["clouds.cloudloop"]);
-}
-
-/// Raw f32 frames big enough that a bake takes a while: [nx, ny, nz].
-const SLOW_DIMS: [usize; 3] = [64, 64, 64];
-const SLOW_FRAMES: usize = 40;
-
-fn write_slow_frames(dir: &Path) {
-    let [nx, ny, nz] = SLOW_DIMS;
-    let mut bytes = Vec::with_capacity(nx * ny * nz * 4);
-    for t in 0..SLOW_FRAMES {
-        bytes.clear();
-        let phase = t as f32 * std::f32::consts::TAU / 10.0;
-        for z in 0..nz {
-            for y in 0..ny {
-                for x in 0..nx {
-                    let v = 0.5 + 0.5 * (0.11 * x as f32 + 0.07 * y as f32 + phase).sin()
-                        - 0.004 * z as f32;
-                    bytes.extend(v.max(0.0).to_le_bytes());
-                }
-            }
-        }
-        std::fs::write(dir.join(format!("slow_{t:03}.raw")), &bytes).unwrap();
-    }
 }
 
 fn temp_files(dir: &Path, name: &str) -> Vec<String> {

@@ -18,8 +18,8 @@ use cloudloop_tests::*;
 const BAKE: &str = "cloudloop-bake";
 const PLAY: &str = "cloudloop-play";
 const SYNTH: &str = "cloudloop-synth";
-const DIMS: [usize; 3] = [6, 5, 4];
-const FRAMES: usize = 16;
+const DIMS: [usize; 3] = SMOOTH_DIMS;
+const FRAMES: usize = SMOOTH_FRAMES;
 
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
@@ -34,34 +34,10 @@ fn text(o: &Output) -> String {
     )
 }
 
-/// Write 16 smooth npy frames (period 8) into `dir`.
-fn write_frames(dir: &Path) {
-    std::fs::create_dir_all(dir).unwrap();
-    for t in 0..FRAMES {
-        let phase = t as f32 * std::f32::consts::TAU / 8.0;
-        let mut v = Vec::new();
-        for z in 0..DIMS[2] {
-            for y in 0..DIMS[1] {
-                for x in 0..DIMS[0] {
-                    v.push(
-                        0.3 + 0.2
-                            * (0.9 * x as f32 + 0.4 * y as f32 + 0.3 * z as f32 + phase).sin(),
-                    );
-                }
-            }
-        }
-        std::fs::write(
-            dir.join(format!("frame_{:04}.npy", t + 1)),
-            npy_f32(DIMS, &v),
-        )
-        .unwrap();
-    }
-}
-
 /// A small package at `dir/p.cloudloop` (frames in `dir/frames`).
 fn package(dir: &Path) -> PathBuf {
     let frames = dir.join("frames");
-    write_frames(&frames);
+    write_smooth_frames(&frames);
     let pkg = dir.join("p.cloudloop");
     run_ok(
         BAKE,
@@ -339,7 +315,7 @@ fn closed_or_full_stdout_and_stderr_never_panic() {
 fn a_bake_warning_on_a_failing_stderr_does_not_stop_it() {
     let dir = tempdir();
     let frames = dir.path().join("frames");
-    write_frames(&frames);
+    write_smooth_frames(&frames);
     // A negative density, clamped with a warning.
     let first = frames.join("frame_0001.npy");
     let mut v = vec![0.3f32; DIMS.iter().product()];
@@ -605,26 +581,6 @@ fn sizes_and_thread_counts_are_checked_before_allocation() {
     run_ok(PLAY, &["stream", p, "--frames", "3", "--threads", "256"]);
 }
 
-/// Frames big enough that a bake takes a while (64³ × 40 raw f32, 40 MiB).
-fn write_slow_frames(dir: &Path) {
-    let n = 64usize;
-    let mut bytes = Vec::with_capacity(n * n * n * 4);
-    for t in 0..40 {
-        bytes.clear();
-        let phase = t as f32 * std::f32::consts::TAU / 10.0;
-        for z in 0..n {
-            for y in 0..n {
-                for x in 0..n {
-                    let v = 0.5 + 0.5 * (0.11 * x as f32 + 0.07 * y as f32 + phase).sin()
-                        - 0.004 * z as f32;
-                    bytes.extend(v.max(0.0).to_le_bytes());
-                }
-            }
-        }
-        std::fs::write(dir.join(format!("slow_{t:03}.raw")), &bytes).unwrap();
-    }
-}
-
 fn listing(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
         .unwrap()
@@ -652,7 +608,7 @@ fn signals_remove_the_temporary_file_and_reraise() {
     let out = outs.path().join("clouds.cloudloop");
     // A previous package at the output path must survive the interruptions.
     let small = tempdir();
-    write_frames(small.path());
+    write_smooth_frames(small.path());
     run_ok(
         BAKE,
         &[s(small.path()), "-o", s(&out), "--interval", "2", "--quiet"],
@@ -749,7 +705,7 @@ fn signals_remove_the_temporary_file_and_reraise() {
 fn bake_options_are_range_checked() {
     let dir = tempdir();
     let frames = dir.path().join("frames");
-    write_frames(&frames);
+    write_smooth_frames(&frames);
     let out = dir.path().join("o.cloudloop");
     let (f, o) = (s(&frames), s(&out));
     // --sun of any finite nonzero length, normalised in f64.
@@ -808,7 +764,7 @@ fn bake_options_are_range_checked() {
     assert!(text(&r).contains("FIFO"), "{}", text(&r));
     // ... also inside an input folder or matched by a glob (not "a dangling symlink").
     let sub = dir.path().join("with-fifo");
-    write_frames(&sub);
+    write_smooth_frames(&sub);
     mkfifo(&sub.join("frame_0020.npy"));
     let pattern = format!("{}/frame_*.npy", s(&sub));
     for input in [s(&sub), pattern.as_str()] {

@@ -11,33 +11,12 @@ use cloudloop_format::Package;
 use cloudloop_tests::*;
 
 const PLAY: &str = "cloudloop-play";
-const DIMS: [usize; 3] = [6, 5, 4];
-const FRAMES: usize = 16;
 
 /// Bake a small package (16 smooth npy frames, period 8) at `dir/name`, raw chunks so that
 /// every byte of a chunk maps to one voxel.
 fn bake_small(dir: &Path, name: &str, codec: &str) -> PathBuf {
     let frames = dir.join(format!("{name}-frames"));
-    std::fs::create_dir_all(&frames).unwrap();
-    for t in 0..FRAMES {
-        let phase = t as f32 * std::f32::consts::TAU / 8.0;
-        let mut v = Vec::new();
-        for z in 0..DIMS[2] {
-            for y in 0..DIMS[1] {
-                for x in 0..DIMS[0] {
-                    v.push(
-                        0.3 + 0.2
-                            * (0.9 * x as f32 + 0.4 * y as f32 + 0.3 * z as f32 + phase).sin(),
-                    );
-                }
-            }
-        }
-        std::fs::write(
-            frames.join(format!("frame_{:04}.npy", t + 1)),
-            npy_f32(DIMS, &v),
-        )
-        .unwrap();
-    }
+    write_smooth_frames(&frames);
     let out = dir.join(name);
     run_ok(
         "cloudloop-bake",
