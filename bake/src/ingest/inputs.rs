@@ -48,7 +48,7 @@ pub(super) fn not_a_file(p: &Path) -> Option<String> {
         Ok(m) if m.is_dir() => Some("is a folder, not a frame file".to_owned()),
         Ok(m) => Some(format!(
             "is {}, not a regular file: refusing to read it",
-            cloudloop_cli::paths::kind_of(m.file_type())
+            cloudloop_format::atomic::kind_of(m.file_type())
         )),
         Err(_)
             if p.symlink_metadata()
