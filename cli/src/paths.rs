@@ -20,7 +20,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-pub use cloudloop_format::atomic::kind_of;
+use cloudloop_format::atomic::kind_of;
 use cloudloop_format::atomic::same_file;
 
 use crate::Usage;
