@@ -9,7 +9,8 @@
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// What a frame channel holds. Stored as a varint `u32` code (the same bytes as the 1.0 enum
-/// variant index): 0 density, 1 attenuation; any other code decodes as [`ChannelKind::Unknown`].
+/// variant index): 0 density, 1 attenuation, 128 skylight (ancillary); any other code decodes as
+/// [`ChannelKind::Unknown`].
 ///
 /// The channel rule (FORMAT.md): channels 0 and 1 are always density and attenuation; a newer
 /// minor version may append channels. A code below [`ChannelKind::ANCILLARY`] is *required*: a
@@ -22,6 +23,10 @@ pub enum ChannelKind {
     Density,
     /// Sun attenuation L = exp(-tau) (eq. 3), in [0, 1], dequantized value = q * scale.
     Attenuation,
+    /// Sky visibility S = Σ_k c_k exp(-τ(ω_k)) over the upper hemisphere (issue 14), in [0, 1],
+    /// dequantized value = q * scale. Code 128: ancillary, so a reader that predates it skips it
+    /// and still plays the package with sun light only.
+    Skylight,
     /// A kind this version does not know (its code).
     Unknown(u32),
 }
@@ -29,12 +34,15 @@ pub enum ChannelKind {
 impl ChannelKind {
     /// First code of the ancillary kinds (skipped by readers that do not know them).
     pub const ANCILLARY: u32 = 128;
+    /// The code of [`ChannelKind::Skylight`] (the first ancillary code).
+    pub const SKYLIGHT: u32 = 128;
 
     /// The stored code.
     pub fn code(self) -> u32 {
         match self {
             ChannelKind::Density => 0,
             ChannelKind::Attenuation => 1,
+            ChannelKind::Skylight => Self::SKYLIGHT,
             ChannelKind::Unknown(c) => c,
         }
     }
@@ -43,6 +51,7 @@ impl ChannelKind {
         match code {
             0 => ChannelKind::Density,
             1 => ChannelKind::Attenuation,
+            Self::SKYLIGHT => ChannelKind::Skylight,
             c => ChannelKind::Unknown(c),
         }
     }
@@ -50,11 +59,12 @@ impl ChannelKind {
     pub fn is_required(self) -> bool {
         self.code() < Self::ANCILLARY
     }
-    /// "density", "attenuation" or "unknown(n)", for messages and inspect.
+    /// "density", "attenuation", "skylight" or "unknown(n)", for messages and inspect.
     pub fn name(self) -> String {
         match self {
             ChannelKind::Density => "density".into(),
             ChannelKind::Attenuation => "attenuation".into(),
+            ChannelKind::Skylight => "skylight".into(),
             ChannelKind::Unknown(c) => format!("unknown({c})"),
         }
     }
@@ -286,6 +296,15 @@ mod tests {
         assert_eq!(k, ChannelKind::Unknown(200));
         assert!(!k.is_required() && ChannelKind::Unknown(5).is_required());
         assert_eq!(postcard::to_stdvec(&k).unwrap(), vec![0xc8, 0x01]);
+        // Skylight is code 128 (varint 0x80 0x01): ancillary, so readers before it skip it.
+        assert_eq!(
+            postcard::to_stdvec(&ChannelKind::Skylight).unwrap(),
+            vec![0x80, 0x01]
+        );
+        let k: ChannelKind = postcard::from_bytes(&[0x80, 0x01]).unwrap();
+        assert_eq!(k, ChannelKind::Skylight);
+        assert!(!k.is_required());
+        assert_eq!(k.name(), "skylight");
     }
 
     #[test]

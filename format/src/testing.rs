@@ -139,20 +139,69 @@ pub fn test_transitions(n: u32) -> TransitionTable {
 
 /// Write a package for `spec` at `path`; returns the planes it stored.
 pub fn write_test_package(path: &Path, spec: &TestSpec) -> crate::Result<Vec<[Vec<u8>; 2]>> {
-    let meta = test_metadata(spec);
     let planes = test_planes(spec);
-    let mut w = PackageWriter::create(path, &meta)?;
+    let all: Vec<Vec<&[u8]>> = planes.iter().map(|p| vec![&p[0][..], &p[1][..]]).collect();
+    write_planes(path, spec, &test_metadata(spec), &all)?;
+    Ok(planes)
+}
+
+/// [`test_metadata`] with a third, 8-bit [`ChannelKind::Skylight`] channel (scale 1/255).
+pub fn test_metadata_skylight(spec: &TestSpec) -> Metadata {
+    let mut m = test_metadata(spec);
+    m.channels.push(ChannelInfo {
+        kind: ChannelKind::Skylight,
+        bits: 8,
+        scale: 1.0 / 255.0,
+    });
+    m
+}
+
+/// A package like [`write_test_package`]'s with a skylight channel ([`test_metadata_skylight`]);
+/// returns the density/attenuation planes and the skylight planes (a deterministic ramp).
+pub fn write_test_package_skylight(
+    path: &Path,
+    spec: &TestSpec,
+) -> crate::Result<(Vec<[Vec<u8>; 2]>, Vec<Vec<u8>>)> {
+    let planes = test_planes(spec);
+    let voxels = spec.dims.iter().map(|&d| d as usize).product::<usize>();
+    let sky: Vec<Vec<u8>> = (0..spec.frames as usize)
+        .map(|f| {
+            (0..voxels)
+                .map(|v| (255 - (v * 7 + f * 31) % 256) as u8)
+                .collect()
+        })
+        .collect();
+    let all: Vec<Vec<&[u8]>> = planes
+        .iter()
+        .zip(&sky)
+        .map(|(p, s)| vec![&p[0][..], &p[1][..], &s[..]])
+        .collect();
+    write_planes(path, spec, &test_metadata_skylight(spec), &all)?;
+    Ok((planes, sky))
+}
+
+fn write_planes(
+    path: &Path,
+    spec: &TestSpec,
+    meta: &Metadata,
+    planes: &[Vec<&[u8]>],
+) -> crate::Result<()> {
+    let mut w = PackageWriter::create(path, meta)?;
     let slice_voxels = (spec.dims[0] * spec.dims[1]) as usize;
-    for p in &planes {
-        let enc: Vec<Vec<_>> = (0..2)
-            .map(|c| {
-                let bpv = meta.channels[c].bytes_per_voxel();
-                p[c].chunks(slice_voxels * bpv * spec.chunk_slices as usize)
+    for p in planes {
+        let enc: Vec<Vec<_>> = p
+            .iter()
+            .zip(&meta.channels)
+            .map(|(plane, info)| {
+                let bpv = info.bytes_per_voxel();
+                plane
+                    .chunks(slice_voxels * bpv * spec.chunk_slices as usize)
                     .map(|raw| encode_chunk(raw, spec.codec, 3).expect("encode"))
                     .collect()
             })
             .collect();
-        w.append_frame(&[&enc[0], &enc[1]])?;
+        let refs: Vec<&[_]> = enc.iter().map(|e| &e[..]).collect();
+        w.append_frame(&refs)?;
     }
     let n = spec.frames as usize;
     let d: Vec<f64> = (0..n * n)
@@ -166,7 +215,7 @@ pub fn write_test_package(path: &Path, spec: &TestSpec) -> crate::Result<Vec<[Ve
         })
         .collect();
     w.finish(&d, &test_transitions(spec.frames), Some(&summaries))?;
-    Ok(planes)
+    Ok(())
 }
 
 /// The pid of a process that has exited and been reaped (`true` run to completion): a pid no

@@ -183,7 +183,8 @@ pub(crate) fn metadata_with(path: &Path, m: &Metadata, limits: &Limits, at: At) 
 /// The channel rule (see [`ChannelKind`]): channel 0 is density, channel 1 attenuation; further
 /// channels are of other kinds, and a kind this version does not know must be ancillary. Every
 /// channel has 8 or 16 bits and a positive finite scale whose largest value `scale · qmax` is a
-/// finite f32; attenuation (a transmittance) reaches at most 1 ([`ATTENUATION_MAX`]).
+/// finite f32; attenuation and skylight (transmittances) reach at most 1 ([`ATTENUATION_MAX`]);
+/// at most one skylight channel.
 fn channels(path: &Path, m: &Metadata, at: At) -> Result<()> {
     let s = "META";
     let bad = |path: &Path, s: &str, reason: String| bad_at(path, s, at, reason);
@@ -203,6 +204,13 @@ fn channels(path: &Path, m: &Metadata, at: At) -> Result<()> {
         let name = info.kind.name();
         match info.kind {
             ChannelKind::Density | ChannelKind::Attenuation if c >= 2 => {
+                return Err(bad(
+                    path,
+                    s,
+                    format!("channel {c}: a second {name} channel"),
+                ));
+            }
+            ChannelKind::Skylight if kinds[..c].contains(&ChannelKind::Skylight) => {
                 return Err(bad(
                     path,
                     s,
@@ -253,13 +261,14 @@ fn channels(path: &Path, m: &Metadata, at: At) -> Result<()> {
                 ),
             ));
         }
-        if info.kind == ChannelKind::Attenuation && f64::from(top) > ATTENUATION_MAX {
+        let fraction = matches!(info.kind, ChannelKind::Attenuation | ChannelKind::Skylight);
+        if fraction && f64::from(top) > ATTENUATION_MAX {
             return Err(bad(
                 path,
                 s,
                 format!(
-                    "channel {c} (attenuation) scale {} reaches {top} at code {qmax}; \
-                     attenuation is a transmittance in [0, 1]",
+                    "channel {c} ({name}) scale {} reaches {top} at code {qmax}; \
+                     {name} is a transmittance in [0, 1]",
                     info.scale
                 ),
             ));

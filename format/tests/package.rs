@@ -338,6 +338,65 @@ fn golden_package() {
     assert_eq!(read_back(&p), planes);
 }
 
+/// The committed golden package with a skylight channel (issue 14): code 128, ancillary, after
+/// density and attenuation; it opens, verifies, inspects to the committed dump (channel
+/// `skylight`) and reads back, and the writer still produces exactly its bytes. Regenerate with
+/// `CLOUDLOOP_UPDATE_GOLDEN=1 cargo test -p cloudloop-format golden`.
+#[test]
+fn golden_package_with_skylight() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
+    let pkg = dir.join("tiny-skylight.cloudloop");
+    let dump = dir.join("tiny-skylight.inspect.txt");
+    let spec = TestSpec {
+        dims: [4, 3, 5],
+        frames: 3,
+        bits: [8, 16],
+        chunk_slices: 2,
+        codec: Codec::Zstd,
+        seed: 42,
+    };
+    if std::env::var_os("CLOUDLOOP_UPDATE_GOLDEN").is_some() {
+        write_test_package_skylight(&pkg, &spec).unwrap();
+        let p = Package::open(&pkg).unwrap();
+        std::fs::write(&dump, Inspection::of(&p).to_text()).unwrap();
+    }
+    let p = Package::open(&pkg).expect("golden skylight package opens");
+    assert!(p.verify().unwrap().is_intact());
+    let text = Inspection::of(&p).to_text();
+    assert!(text.contains("skylight"), "{text}");
+    assert_eq!(text, std::fs::read_to_string(&dump).unwrap());
+    assert_eq!(p.meta().channel_index(ChannelKind::Skylight), Some(2));
+    let tmp = tempfile::tempdir().unwrap();
+    let again = tmp.path().join("again.cloudloop");
+    let (planes, sky) = write_test_package_skylight(&again, &spec).unwrap();
+    assert_eq!(
+        std::fs::read(&again).unwrap(),
+        std::fs::read(&pkg).unwrap(),
+        "format drifted: bump the version or regenerate"
+    );
+    assert_eq!(read_back(&p), planes);
+    let mut dec = Decoder::new().unwrap();
+    for (f, want) in sky.iter().enumerate() {
+        let mut got = vec![0u8; p.plane_len(2)];
+        p.decode_plane(&mut dec, f, 2, &mut got).unwrap();
+        assert_eq!(&got, want, "frame {f} skylight");
+    }
+    // At most one skylight channel, and it is a transmittance: a scale reaching above 1 is
+    // refused like the attenuation's.
+    let mut meta = test_metadata_skylight(&spec);
+    meta.channels.push(meta.channels[2]);
+    let e = PackageWriter::create(tmp.path().join("two.cloudloop"), &meta)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("channel 3: a second skylight channel"), "{e}");
+    meta.channels.pop();
+    meta.channels[2].scale = 2.0 / 255.0;
+    let e = PackageWriter::create(tmp.path().join("big.cloudloop"), &meta)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("skylight is a transmittance in [0, 1]"), "{e}");
+}
+
 /// A package whose checksums are intact but whose transition table breaks the playback contract
 /// for its interval is refused at open, naming the file, the section and the row: an opened
 /// package is playable.
