@@ -3,7 +3,8 @@
 //! Stages, each a module named after what it computes, each testable alone on plain slices:
 //! [`ingest`] (frames on disk → dense f32 volumes), [`distance`] (eq. 1), [`transition`]
 //! (window cost, exp(-D'/σ), pruning, future cost, strongly connected component),
-//! [`attenuation`] (eq. 3), [`quantize`], and [`pipeline`] which runs them and writes the package.
+//! [`attenuation`] (eq. 3), [`skylight`] (sky visibility, eq. 3 summed over the sky),
+//! [`quantize`], and [`pipeline`] which runs them and writes the package.
 //! Simulated test sequences are the `cloudloop-synth` crate's; command-line support is
 //! `cloudloop-cli`'s; [`record`] is the canonical record of the options a package was baked
 //! with. [`incremental`] runs the bake as a build step (the `--if-changed` up-to-date check) and
@@ -18,6 +19,7 @@ pub mod ingest;
 pub mod pipeline;
 pub mod quantize;
 pub mod record;
+pub mod skylight;
 pub mod transition;
 
 /// The examples of `bake/README.md`, compiled by `cargo test --doc` so that they stay true.

@@ -63,6 +63,12 @@ struct Args {
     /// Extinction K per unit density per voxel length (eq. 3).
     #[arg(long, default_value_t = pipeline::DEFAULT_EXTINCTION)]
     extinction: f32,
+    /// Sky directions N of the skylight channel: the sky visibility S = Σ c_k exp(-τ(ω_k)) over
+    /// N directions of the upper hemisphere, one eq. 3 sweep each (N× the sun attenuation's
+    /// cost); 0 bakes no skylight channel. At most 4096.
+    #[arg(long, value_name = "N", default_value_t = pipeline::DEFAULT_SKYLIGHT,
+          value_parser = clap::value_parser!(u32).range(0..=4096))]
+    skylight: u32,
     /// Leap interval m: a leap may happen every m frames, crossfaded over m frames (eq. 2);
     /// 1 to 1000000.
     #[arg(long, default_value_t = pipeline::DEFAULT_INTERVAL)]
@@ -311,6 +317,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         clamp: args.clamp,
         sun: args.sun,
         extinction: args.extinction,
+        skylight: args.skylight as usize,
         transition: t,
         codec: match args.codec {
             CodecArg::Zstd => Codec::Zstd,

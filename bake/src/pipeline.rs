@@ -15,13 +15,17 @@ use cloudloop_format::{
 use crate::attenuation;
 use crate::distance;
 use crate::ingest::{self, IngestOptions, RawSpec};
-use crate::quantize::{attenuation_channel, density_channel, quantize_into};
+use crate::quantize::{attenuation_channel, density_channel, quantize_into, skylight_channel};
+use crate::skylight;
 use crate::transition::{self, TransitionOptions};
 
 /// Default sun direction (toward the sun, index space, z up): high and from the +x/-y side.
 pub const DEFAULT_SUN: [f32; 3] = [0.45, -0.3, 0.84];
 /// Default extinction K per unit density per voxel length.
 pub const DEFAULT_EXTINCTION: f32 = 0.5;
+/// Default number of sky directions of the skylight channel ([`skylight::sky_directions`]);
+/// 0 bakes no skylight channel.
+pub const DEFAULT_SKYLIGHT: u32 = 0;
 /// Default leap interval m.
 pub const DEFAULT_INTERVAL: usize = 5;
 /// Target raw bytes per chunk.
@@ -36,6 +40,8 @@ pub struct BakeOptions {
     /// Toward the sun; normalised by the bake.
     pub sun: [f32; 3],
     pub extinction: f32,
+    /// Sky directions N of the skylight channel (`--skylight N`); 0: no channel.
+    pub skylight: usize,
     pub transition: TransitionOptions,
     pub codec: Codec,
     pub level: i32,
@@ -52,6 +58,7 @@ impl Default for BakeOptions {
             clamp: false,
             sun: DEFAULT_SUN,
             extinction: DEFAULT_EXTINCTION,
+            skylight: DEFAULT_SKYLIGHT as usize,
             transition: TransitionOptions {
                 interval: DEFAULT_INTERVAL,
                 ..TransitionOptions::default()
@@ -278,10 +285,14 @@ pub fn bake(
         })
         .collect();
     let max_density = summaries.iter().map(|s| s.max).fold(0f32, f32::max);
-    let channels = vec![
+    let mut channels = vec![
         density_channel(opts.bits, max_density),
         attenuation_channel(opts.bits),
     ];
+    let sky_dirs = skylight::sky_directions(opts.skylight);
+    if !sky_dirs.is_empty() {
+        channels.push(skylight_channel(opts.bits));
+    }
     let bpv = channels[0].bytes_per_voxel();
     let chunk_slices = match opts.chunk_slices {
         Some(c) if c >= 1 => c.min(dims[2]),
@@ -312,15 +323,28 @@ pub fn bake(
     };
     let mut writer = PackageWriter::create(out, &meta)?;
     let mut l = vec![0f32; voxels];
-    let mut q = [vec![0u8; voxels * bpv], vec![0u8; voxels * bpv]];
+    let mut q: Vec<Vec<u8>> = channels.iter().map(|_| vec![0u8; voxels * bpv]).collect();
+    // Skylight: S and one direction's transmittance (only allocated when baked).
+    let sky_len = if sky_dirs.is_empty() { 0 } else { voxels };
+    let (mut sky, mut sky_scratch) = (vec![0f32; sky_len], skylight::SkyScratch::new());
     let chunk_bytes = chunk_slices * dims[0] * dims[1] * bpv;
     for frame in &seq.frames {
         attenuation::attenuation(frame, dims, sun, opts.extinction, &mut l);
-        let (qd, ql) = q.split_at_mut(1);
-        rayon::join(
-            || quantize_into(frame, &channels[0], &mut qd[0]),
-            || quantize_into(&l, &channels[1], &mut ql[0]),
-        );
+        if !sky_dirs.is_empty() {
+            skylight::sky_visibility(
+                frame,
+                dims,
+                &sky_dirs,
+                opts.extinction,
+                &mut sky,
+                &mut sky_scratch,
+            );
+        }
+        let values: [&[f32]; 3] = [frame, &l, &sky];
+        q.par_iter_mut()
+            .zip(&channels)
+            .zip(values)
+            .for_each(|((plane, info), v)| quantize_into(v, info, plane));
         let encoded: Vec<Vec<_>> = q
             .iter()
             .map(|plane| {
@@ -333,7 +357,8 @@ pub fn bake(
             .map_err(|e| {
                 BakeError::Options(format!("{}: compression failed: {e}", out.display()))
             })?;
-        writer.append_frame(&[&encoded[0], &encoded[1]])?;
+        let planes: Vec<&[_]> = encoded.iter().map(|e| &e[..]).collect();
+        writer.append_frame(&planes)?;
         obs.advance(1);
     }
     timed(Stage::Frames, t);

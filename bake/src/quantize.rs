@@ -1,8 +1,9 @@
-//! Quantization of the two frame channels (density, attenuation) for the package.
+//! Quantization of the frame channels (density, attenuation, skylight) for the package.
 //!
 //! `value = q * scale`, q an unsigned 8- or 16-bit integer (little-endian), rounded to nearest.
 //! Density uses one scale for the whole sequence (max density / qmax), so that blending two
-//! quantized frames is blending the densities; attenuation L ∈ [0, 1] uses scale 1 / qmax.
+//! quantized frames is blending the densities; attenuation L ∈ [0, 1] and sky visibility
+//! S ∈ [0, 1] use scale 1 / qmax.
 
 use cloudloop_format::{ChannelInfo, ChannelKind};
 
@@ -32,6 +33,14 @@ pub fn attenuation_channel(bits: u8) -> ChannelInfo {
         kind: ChannelKind::Attenuation,
         bits,
         scale: 1.0 / ((1u32 << bits) - 1) as f32,
+    }
+}
+
+/// Channel description for sky visibility S ∈ [0, 1] (quantized like the attenuation).
+pub fn skylight_channel(bits: u8) -> ChannelInfo {
+    ChannelInfo {
+        kind: ChannelKind::Skylight,
+        ..attenuation_channel(bits)
     }
 }
 

@@ -47,6 +47,7 @@ pub fn options_record(opts: &BakeOptions) -> Vec<BakeOption> {
                 .map_or_else(|| "none".to_string(), |r| r.ty.to_string()),
         ),
         ("sigma", t.sigma_factor.to_string()),
+        ("skylight", opts.skylight.to_string()),
         ("source_hash", crate::ingest::SOURCE_HASH.to_string()),
         ("sun", vec3(sun)),
     ]
