@@ -137,6 +137,9 @@ pub fn test_transitions(n: u32) -> TransitionTable {
     }
 }
 
+/// Density and attenuation planes per frame, as [`test_planes`] makes them.
+pub type TestPlanes = Vec<[Vec<u8>; 2]>;
+
 /// Write a package for `spec` at `path`; returns the planes it stored.
 pub fn write_test_package(path: &Path, spec: &TestSpec) -> crate::Result<Vec<[Vec<u8>; 2]>> {
     let planes = test_planes(spec);
@@ -161,7 +164,7 @@ pub fn test_metadata_skylight(spec: &TestSpec) -> Metadata {
 pub fn write_test_package_skylight(
     path: &Path,
     spec: &TestSpec,
-) -> crate::Result<(Vec<[Vec<u8>; 2]>, Vec<Vec<u8>>)> {
+) -> crate::Result<(TestPlanes, Vec<Vec<u8>>)> {
     let planes = test_planes(spec);
     let voxels = spec.dims.iter().map(|&d| d as usize).product::<usize>();
     let sky: Vec<Vec<u8>> = (0..spec.frames as usize)
