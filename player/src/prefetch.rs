@@ -30,6 +30,9 @@ pub struct OwnedFrame {
     pub attenuation: Vec<u8>,
     pub density_channel: ChannelInfo,
     pub attenuation_channel: ChannelInfo,
+    /// Sky visibility (empty when the package has no skylight channel).
+    pub skylight: Vec<u8>,
+    pub skylight_channel: Option<ChannelInfo>,
     pub dims: [usize; 3],
     path: Arc<Path>,
 }
@@ -49,6 +52,12 @@ impl OwnedFrame {
             attenuation: Vec::with_capacity(voxels * ac.bytes_per_voxel()),
             density_channel: dc,
             attenuation_channel: ac,
+            skylight: Vec::with_capacity(
+                player
+                    .skylight_channel()
+                    .map_or(0, |c| voxels * c.bytes_per_voxel()),
+            ),
+            skylight_channel: player.skylight_channel(),
             dims: player.dims(),
             path,
         }
@@ -62,6 +71,10 @@ impl OwnedFrame {
         self.attenuation.extend_from_slice(v.attenuation);
         self.density_channel = v.density_channel;
         self.attenuation_channel = v.attenuation_channel;
+        self.skylight.clear();
+        self.skylight
+            .extend_from_slice(v.skylight.unwrap_or_default());
+        self.skylight_channel = v.skylight_channel;
         self.dims = v.dims;
     }
 
@@ -71,6 +84,7 @@ impl OwnedFrame {
             self.spec,
             [&self.density, &self.attenuation],
             [self.density_channel, self.attenuation_channel],
+            self.skylight_channel.map(|c| (&self.skylight[..], c)),
             self.dims,
             &self.path,
         )

@@ -464,3 +464,84 @@ fn an_unknown_ancillary_channel_is_skipped() {
         );
     }
 }
+
+/// Issue 14: a package with a skylight channel hands out the sky visibility plane with every
+/// frame, blended linearly in crossfades (eq. 6: `round(w·q_a + (1-w)·q_b)`), inline, on a pool
+/// and through the prefetcher; density and attenuation play exactly as without it; a package
+/// without the channel says so (`has_skylight`, `skylight_f32` → false).
+#[test]
+fn the_skylight_plane_is_blended_linearly() {
+    let dir = tempfile::tempdir().unwrap();
+    for (bits, codec) in [([8, 8], Codec::Zstd), ([16, 16], Codec::Raw)] {
+        let o = Opts {
+            bits,
+            codec,
+            ..Opts::default()
+        };
+        let table = || common::table(o.frames, o.interval, o.lo, o.hi, o.seed);
+        let plain = dir.path().join("plain.cloudloop");
+        let sky = dir.path().join("sky.cloudloop");
+        common::write_with(&plain, &o, table());
+        let info = cloudloop_format::ChannelInfo {
+            kind: cloudloop_format::ChannelKind::Skylight,
+            bits: bits[1],
+            scale: 1.0 / ((1u32 << bits[1]) - 1) as f32,
+        };
+        let b = common::write_channels(&sky, &o, table(), Some(info));
+        let voxels: usize = o.dims.iter().map(|&d| d as usize).product();
+        let mut out = vec![0f32; voxels];
+        let mut p = Player::open(&plain).unwrap();
+        let f = p.next_frame().unwrap();
+        assert!(!f.has_skylight() && f.skylight_channel.is_none());
+        assert!(!f.skylight_f32(&mut out).unwrap());
+        for threads in [1, 4] {
+            let mut a = Player::open_with(&plain, options(3, BlendMode::Linear, threads)).unwrap();
+            let mut p = Player::open_with(&sky, options(3, BlendMode::Linear, threads)).unwrap();
+            assert_eq!(p.skylight_channel(), Some(info));
+            let mut fades = 0;
+            for _ in 0..300 {
+                let fa = a.next_frame().unwrap();
+                let (dens, att) = (fa.density.to_vec(), fa.attenuation.to_vec());
+                let f = p.next_frame().unwrap();
+                assert_eq!((&dens[..], &att[..]), (f.density, f.attenuation));
+                let plane = f.skylight.expect("skylight plane");
+                assert_eq!(plane.len(), voxels * info.bytes_per_voxel());
+                fades += f.spec.is_crossfade() as usize;
+                for v in 0..voxels {
+                    let qa = q(&b.extra[f.spec.a as usize], bits[1], v) as f32;
+                    let want = match f.spec.b {
+                        Some(fb) => {
+                            let qb = q(&b.extra[fb as usize], bits[1], v) as f32;
+                            attenuation_linear(f.spec.w, qa, qb)
+                        }
+                        None => qa,
+                    };
+                    let got = q(plane, bits[1], v) as f32;
+                    assert!(
+                        (got - want).abs() <= 0.52,
+                        "{bits:?} frame {:?} voxel {v}: {got} vs {want}",
+                        f.spec
+                    );
+                }
+                assert!(f.skylight_f32(&mut out).unwrap());
+                assert_eq!(out[5], q(plane, bits[1], 5) as f32 * info.scale);
+                assert!(
+                    f.skylight_f32(&mut out[1..]).is_err(),
+                    "buffer size checked"
+                );
+            }
+            assert!(fades > 20, "only {fades} crossfades");
+        }
+        // The prefetcher carries the plane too.
+        let mut direct = Player::open_with(&sky, options(9, BlendMode::Linear, 2)).unwrap();
+        let ahead = Player::open_with(&sky, options(9, BlendMode::Linear, 2)).unwrap();
+        let pre = Prefetcher::spawn(ahead, 3).unwrap();
+        for _ in 0..50 {
+            let f = direct.next_frame().unwrap();
+            let want = f.skylight.unwrap().to_vec();
+            let got = pre.recv().unwrap();
+            assert_eq!(got.view().skylight, Some(&want[..]));
+            pre.recycle(got);
+        }
+    }
+}

@@ -43,7 +43,7 @@ mod produce;
 use std::path::Path;
 use std::sync::Arc;
 
-use cloudloop_format::{ChannelInfo, OpenOptions, Package, ReadMode};
+use cloudloop_format::{ChannelInfo, ChannelKind, OpenOptions, Package, ReadMode};
 
 use crate::blend::{self, BlendMode};
 use crate::error::PlayerError;
@@ -94,6 +94,10 @@ pub struct FrameView<'a> {
     pub attenuation: &'a [u8],
     pub density_channel: ChannelInfo,
     pub attenuation_channel: ChannelInfo,
+    /// Quantized sky visibility S (issue 14), same layout, when the package has a skylight
+    /// channel (`cloudloop-bake --skylight N`); blended linearly in crossfades (eq. 6).
+    pub skylight: Option<&'a [u8]>,
+    pub skylight_channel: Option<ChannelInfo>,
     /// [nx, ny, nz].
     pub dims: [usize; 3],
     path: &'a Path,
@@ -104,6 +108,7 @@ impl<'a> FrameView<'a> {
         spec: FrameSpec,
         planes: [&'a [u8]; 2],
         channels: [ChannelInfo; 2],
+        skylight: Option<(&'a [u8], ChannelInfo)>,
         dims: [usize; 3],
         path: &'a Path,
     ) -> Self {
@@ -113,9 +118,15 @@ impl<'a> FrameView<'a> {
             attenuation: planes[1],
             density_channel: channels[0],
             attenuation_channel: channels[1],
+            skylight: skylight.map(|s| s.0),
+            skylight_channel: skylight.map(|s| s.1),
             dims,
             path,
         }
+    }
+    /// Whether the frame carries a sky visibility plane (the package has a skylight channel).
+    pub fn has_skylight(&self) -> bool {
+        self.skylight.is_some()
     }
     /// Voxels per channel.
     pub fn voxels(&self) -> usize {
@@ -138,6 +149,18 @@ impl<'a> FrameView<'a> {
             out,
         )
     }
+    /// Dequantized sky visibility S ∈ [0, 1] into `out` (which must hold [`FrameView::voxels`]
+    /// values): `Ok(true)`, or `Ok(false)` with `out` untouched when the package has no skylight
+    /// channel. In a crossfade it is the linear blend `w·S_a + (1-w)·S_b` (eq. 6).
+    pub fn skylight_f32(&self, out: &mut [f32]) -> Result<bool, PlayerError> {
+        match (self.skylight, &self.skylight_channel) {
+            (Some(bytes), Some(info)) => {
+                self.dequantize("skylight", info, bytes, out)?;
+                Ok(true)
+            }
+            _ => Ok(false),
+        }
+    }
     fn dequantize(
         &self,
         what: &'static str,
@@ -158,7 +181,8 @@ impl<'a> FrameView<'a> {
     }
 }
 
-/// Source frame `frame`, channel `channel` (0 density, 1 attenuation) dequantized (`q · scale`),
+/// Source frame `frame`, channel `channel` (0 density, 1 attenuation, others by
+/// [`cloudloop_format::Metadata::channel_index`], e.g. skylight) dequantized (`q · scale`),
 /// x fastest: what `cloudloop-play export --frame` writes and the Python `Package.frame` returns.
 /// `frame` and `channel` must exist (callers check them against the package).
 pub fn source_plane_f32(
@@ -292,18 +316,26 @@ impl Player {
             reason: "frame buffers lost".into(),
         };
         let work = self.engine.work().ok_or_else(lost)?;
-        let plane = |c: usize| match places[c] {
+        // Slot `slot` holds package channel `c` (slot = c for density and attenuation).
+        let plane_at = |slot: usize, c: usize, place: Place| match place {
             Place::Map(f) => self.pkg.plane_bytes(f as usize, c),
-            Place::Src(s) => Some(&work.src[s][c].bytes[..]),
-            Place::Out => Some(&work.out[c][..]),
+            Place::Src(s) => Some(&work.src[s][slot].bytes[..]),
+            Place::Out => Some(&work.out[slot][..]),
         };
+        let plane = |c: usize| plane_at(c, c, places[c]);
+        let plane_of = |c: usize, place: Place| plane_at(2, c, place);
         let (Some(d), Some(a)) = (plane(0), plane(1)) else {
             return Err(lost());
+        };
+        let sky = match work.channels[2] {
+            Some((c, info)) => Some((plane_of(c, places[2]).ok_or_else(lost)?, info)),
+            None => None,
         };
         Ok(FrameView::new(
             spec,
             [d, a],
             self.channels,
+            sky,
             self.dims,
             self.pkg.path(),
         ))
@@ -329,6 +361,12 @@ impl Player {
     /// Density and attenuation channel descriptions.
     pub fn channels(&self) -> [ChannelInfo; 2] {
         self.channels
+    }
+    /// The skylight channel's description, when the package has one.
+    pub fn skylight_channel(&self) -> Option<ChannelInfo> {
+        let m = self.pkg.meta();
+        m.channel_index(ChannelKind::Skylight)
+            .map(|c| m.channels[c])
     }
     /// [nx, ny, nz].
     pub fn dims(&self) -> [usize; 3] {

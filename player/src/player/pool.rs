@@ -8,7 +8,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 
-use super::produce::{Place, Work};
+use super::produce::{Place, Work, SLOTS};
 use crate::error::PlayerError;
 use crate::schedule::FrameSpec;
 
@@ -20,7 +20,7 @@ pub(super) enum Engine {
 }
 
 impl Engine {
-    pub(super) fn produce(&mut self, spec: FrameSpec) -> Result<[Place; 2], PlayerError> {
+    pub(super) fn produce(&mut self, spec: FrameSpec) -> Result<[Place; SLOTS], PlayerError> {
         match self {
             Engine::Inline(w) => w.produce(&spec),
             Engine::Pool(p) => p.produce(spec),
@@ -47,7 +47,7 @@ struct Slot {
     state: State,
     spec: FrameSpec,
     work: Option<Box<Work>>,
-    result: Option<Result<[Place; 2], PlayerError>>,
+    result: Option<Result<[Place; SLOTS], PlayerError>>,
 }
 
 #[derive(Debug)]
@@ -126,7 +126,7 @@ impl Pool {
         })
     }
 
-    fn produce(&mut self, spec: FrameSpec) -> Result<[Place; 2], PlayerError> {
+    fn produce(&mut self, spec: FrameSpec) -> Result<[Place; SLOTS], PlayerError> {
         let sh = &*self.shared;
         let mut g = lock(&sh.slot);
         g.work = self.work.take();

@@ -1,11 +1,11 @@
 //! One frame of output: the sources borrowed from the map or decoded into reused buffers, and a
-//! crossfade blended into the output buffer (eq. 2 for density, eq. 5 or 6 for attenuation, in
-//! [`crate::blend`]). Parallel work here is split with rayon; the caller runs it on the player's
+//! crossfade blended into the output buffer (eq. 2 for density, eq. 5 or 6 for attenuation, eq. 6
+//! (linear) for the skylight channel where the package has one, in [`crate::blend`]). Parallel work here is split with rayon; the caller runs it on the player's
 //! own pool (see `pool`), so no job is injected from outside the pool.
 
 use std::sync::Arc;
 
-use cloudloop_format::{ChannelInfo, Decoder, Package};
+use cloudloop_format::{ChannelInfo, ChannelKind, Decoder, Package};
 use rayon::prelude::*;
 
 use super::PlayerOptions;
@@ -31,6 +31,9 @@ pub(super) struct PlaneBuf {
     decoders: Vec<Decoder>,
 }
 
+/// Plane slots: 0 density, 1 attenuation, 2 skylight (when the package has the channel).
+pub(super) const SLOTS: usize = 3;
+
 /// Bytes per blend block handed to one rayon task (even, so 16-bit voxels never straddle).
 const BLEND_BLOCK: usize = 1 << 16;
 
@@ -42,12 +45,15 @@ pub(super) struct Work {
     check_raw_crc: bool,
     blend: BlendMode,
     interval: u32,
-    channels: [ChannelInfo; 2],
-    /// Decoded bytes of a full chunk, per channel.
-    chunk_bytes: [usize; 2],
-    /// [slot: a, b][channel].
-    pub(super) src: [[PlaneBuf; 2]; 2],
-    pub(super) out: [Vec<u8>; 2],
+    /// Per plane slot: the package channel index and its description (`None`: the package has
+    /// no such channel, slot 2 of a package without skylight).
+    pub(super) channels: [Option<(usize, ChannelInfo)>; SLOTS],
+    attenuation: ChannelInfo,
+    /// Decoded bytes of a full chunk, per slot.
+    chunk_bytes: [usize; SLOTS],
+    /// [source: a, b][slot].
+    pub(super) src: [[PlaneBuf; SLOTS]; 2],
+    pub(super) out: [Vec<u8>; SLOTS],
     /// Exact 8-bit attenuation tables by k (w = k/m).
     exact: Vec<Option<ExactTable>>,
 }
@@ -55,12 +61,20 @@ pub(super) struct Work {
 impl Work {
     pub(super) fn new(pkg: Arc<Package>, parallel: bool, opts: &PlayerOptions) -> Work {
         let meta = pkg.meta();
-        let channels = [meta.channels[0], meta.channels[1]];
+        let sky = meta
+            .channel_index(ChannelKind::Skylight)
+            .map(|c| (c, meta.channels[c]));
+        let channels = [
+            Some((0, meta.channels[0])),
+            Some((1, meta.channels[1])),
+            sky,
+        ];
         let slice = meta.slice_voxels() as usize * meta.chunk_slices as usize;
         let interval = meta.interval;
         Work {
-            chunk_bytes: channels.map(|c| slice * c.bytes_per_voxel()),
+            chunk_bytes: channels.map(|c| c.map_or(0, |(_, c)| slice * c.bytes_per_voxel())),
             channels,
+            attenuation: meta.channels[1],
             parallel,
             check_raw_crc: opts.check_raw_crc,
             blend: opts.blend,
@@ -72,11 +86,11 @@ impl Work {
         }
     }
 
-    pub(super) fn produce(&mut self, spec: &FrameSpec) -> Result<[Place; 2], PlayerError> {
+    pub(super) fn produce(&mut self, spec: &FrameSpec) -> Result<[Place; SLOTS], PlayerError> {
         let frames = [Some(spec.a), spec.b];
         let mapped = self.load(frames)?;
         let Some(b) = spec.b else {
-            return Ok([0, 1].map(|c| {
+            return Ok(std::array::from_fn(|c| {
                 if mapped[0][c] {
                     Place::Map(spec.a)
                 } else {
@@ -87,7 +101,7 @@ impl Work {
         // Crossfade: w = k/m.
         let m = self.interval;
         let k = ((spec.w * m as f32).round() as u32).clamp(1, m.max(2) - 1) as usize;
-        let att = self.channels[1];
+        let att = self.attenuation;
         let exact8 = self.blend == BlendMode::Exact && att.bits <= 8;
         if exact8 && self.exact.get(k).is_some_and(|t| t.is_none()) {
             self.exact[k] = Some(ExactTable::new(spec.w, &att));
@@ -103,14 +117,16 @@ impl Work {
             ..
         } = self;
         let pkg: &Package = pkg;
-        let input = |s: usize, f: u32, c: usize| -> &[u8] {
-            let zero_copy = if mapped[s][c] {
+        let input = |s: usize, f: u32, slot: usize, c: usize| -> &[u8] {
+            let zero_copy = if mapped[s][slot] {
                 pkg.plane_bytes(f as usize, c)
             } else {
                 None
             };
-            zero_copy.unwrap_or(&src[s][c].bytes)
+            zero_copy.unwrap_or(&src[s][slot].bytes)
         };
+        // Density eq. 2; attenuation eq. 6 or eq. 5; skylight eq. 6 (linear: eq. 5's exact form
+        // does not carry over to a sum of exponentials, see FORMAT.md).
         let kernels = [
             Kernel::Lerp,
             match (*mode, exact.get(k).and_then(|t| t.as_ref())) {
@@ -118,45 +134,67 @@ impl Work {
                 (BlendMode::Exact, Some(t)) if exact8 => Kernel::Table(t),
                 (BlendMode::Exact, _) => Kernel::Exact16,
             },
+            Kernel::Lerp,
         ];
-        let [o0, o1] = out;
+        let [o0, o1, o2] = out;
         let (w, par) = (spec.w, *parallel);
-        let job = |c: usize, o: &mut Vec<u8>| {
+        let channels = *channels;
+        let job = |slot: usize, o: &mut Vec<u8>| {
+            let Some((c, info)) = channels[slot] else {
+                return;
+            };
             let len = pkg.plane_len(c);
             if o.len() != len {
                 o.resize(len, 0);
             }
-            kernels[c].run(&channels[c], w, input(0, spec.a, c), input(1, b, c), o, par);
+            let (x, y) = (input(0, spec.a, slot, c), input(1, b, slot, c));
+            kernels[slot].run(&info, w, x, y, o, par);
         };
         if par {
-            rayon::join(|| job(0, o0), || job(1, o1));
+            rayon::join(|| job(0, o0), || rayon::join(|| job(1, o1), || job(2, o2)));
         } else {
             job(0, o0);
             job(1, o1);
+            job(2, o2);
         }
-        Ok([Place::Out, Place::Out])
+        Ok([Place::Out; SLOTS])
     }
 
-    /// Make planes of `frames[s]` (s = 0: a, 1: b) available for both channels: zero-copy
-    /// (true) or decoded into `src[s][c]` (false).
-    fn load(&mut self, frames: [Option<u32>; 2]) -> Result<[[bool; 2]; 2], PlayerError> {
+    /// Make the planes of `frames[s]` (s = 0: a, 1: b) available for every slot: zero-copy
+    /// (true) or decoded into `src[s][slot]` (false); slots without a channel are false.
+    fn load(&mut self, frames: [Option<u32>; 2]) -> Result<[[bool; SLOTS]; 2], PlayerError> {
         let pkg: &Package = &self.pkg;
-        let (par, crc, cb) = (self.parallel, self.check_raw_crc, self.chunk_bytes);
-        let load = |s: usize, c: usize, buf: &mut PlaneBuf| match frames[s] {
-            Some(f) => buf.load(pkg, f as usize, c, cb[c], par, crc),
-            None => Ok(false),
+        let (par, crc, cb, ch) = (
+            self.parallel,
+            self.check_raw_crc,
+            self.chunk_bytes,
+            self.channels,
+        );
+        let load = |s: usize, slot: usize, buf: &mut PlaneBuf| match (frames[s], ch[slot]) {
+            (Some(f), Some((c, _))) => buf.load(pkg, f as usize, c, cb[slot], par, crc),
+            _ => Ok(false),
         };
-        let [[b00, b01], [b10, b11]] = &mut self.src;
+        let [[b00, b01, b02], [b10, b11, b12]] = &mut self.src;
         if par {
-            let ((r00, r01), (r10, r11)) = rayon::join(
-                || rayon::join(|| load(0, 0, b00), || load(0, 1, b01)),
-                || rayon::join(|| load(1, 0, b10), || load(1, 1, b11)),
+            let (((r00, r01), r02), ((r10, r11), r12)) = rayon::join(
+                || {
+                    rayon::join(
+                        || rayon::join(|| load(0, 0, b00), || load(0, 1, b01)),
+                        || load(0, 2, b02),
+                    )
+                },
+                || {
+                    rayon::join(
+                        || rayon::join(|| load(1, 0, b10), || load(1, 1, b11)),
+                        || load(1, 2, b12),
+                    )
+                },
             );
-            Ok([[r00?, r01?], [r10?, r11?]])
+            Ok([[r00?, r01?, r02?], [r10?, r11?, r12?]])
         } else {
             Ok([
-                [load(0, 0, b00)?, load(0, 1, b01)?],
-                [load(1, 0, b10)?, load(1, 1, b11)?],
+                [load(0, 0, b00)?, load(0, 1, b01)?, load(0, 2, b02)?],
+                [load(1, 0, b10)?, load(1, 1, b11)?, load(1, 2, b12)?],
             ])
         }
     }

@@ -88,6 +88,8 @@ pub struct Built {
     pub table: TransitionTable,
     /// planes[frame][channel], quantized bytes.
     pub planes: Vec<[Vec<u8>; 2]>,
+    /// extra[frame]: the appended channel's quantized bytes (empty without one).
+    pub extra: Vec<Vec<u8>>,
 }
 
 /// Options of [`write`].
@@ -152,12 +154,17 @@ pub fn write_channels(
     meta.channels.extend(extra);
     let slice = (o.dims[0] * o.dims[1]) as usize * o.chunk_slices as usize;
     let mut w = PackageWriter::create(path, &meta).expect("create package");
-    let mut all = Vec::new();
+    let (mut all, mut extras) = (Vec::new(), Vec::new());
     for f in 0..o.frames {
         let p = planes(o.dims, f, o.bits, o.seed);
         let voxels = p[0].len() / meta.channels[0].bytes_per_voxel();
+        // A pattern that differs from voxel to voxel and from frame to frame.
         let extra: Vec<u8> = extra
-            .map(|c| vec![f as u8; voxels * c.bytes_per_voxel()])
+            .map(|c| {
+                (0..voxels * c.bytes_per_voxel())
+                    .map(|v| ((v * 13 + f as usize * 29) % 256) as u8)
+                    .collect()
+            })
             .unwrap_or_default();
         let enc: Vec<Vec<_>> = (0..meta.channels.len())
             .map(|c| {
@@ -172,6 +179,7 @@ pub fn write_channels(
         let refs: Vec<&[_]> = enc.iter().map(|e| e.as_slice()).collect();
         w.append_frame(&refs).expect("append");
         all.push(p);
+        extras.push(extra);
     }
     let n = o.frames as usize;
     let d: Vec<f64> = (0..n * n)
@@ -183,6 +191,7 @@ pub fn write_channels(
         meta,
         table,
         planes: all,
+        extra: extras,
     }
 }
 
