@@ -557,3 +557,120 @@ fn errors_name_the_file_and_usage_errors_exit_2() {
         assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", text(&o.stderr));
     }
 }
+
+/// Issue 14 on the command line: a package with a skylight channel streams `skylight_%06d.npy`
+/// (and `.raw`) beside the other planes, the blend of the exported source frames; `export
+/// --channel skylight` writes the source plane, and is refused, naming the file, for a package
+/// without the channel; inspect lists the channel.
+#[test]
+fn skylight_frames_stream_and_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = Opts::default();
+    let table = common::table(o.frames, o.interval, o.lo, o.hi, o.seed);
+    let pkg = dir.path().join("sky.cloudloop");
+    let info = cloudloop_format::ChannelInfo {
+        kind: cloudloop_format::ChannelKind::Skylight,
+        bits: 8,
+        scale: 1.0 / 255.0,
+    };
+    common::write_channels(&pkg, &o, table, Some(info));
+    let out = dir.path().join("out");
+    let tr = dir.path().join("tr.jsonl");
+    ok(&play(&[
+        "stream",
+        s(&pkg),
+        "--frames",
+        "30",
+        "--seed",
+        "1",
+        "--out",
+        s(&out),
+        "--format",
+        "npy",
+        "--trace",
+        s(&tr),
+    ]));
+    let lines = trace(&tr);
+    let export = |f: u64| {
+        let p = dir.path().join(format!("x_{f}.npy"));
+        ok(&play(&[
+            "export",
+            s(&pkg),
+            "--frame",
+            &f.to_string(),
+            "--channel",
+            "skylight",
+            "--out",
+            s(&p),
+        ]));
+        npy_f32(&p).1
+    };
+    let mut fades = 0;
+    for v in &lines {
+        let l = v["frame"].as_u64().unwrap();
+        let (shape, sky) = npy_f32(&out.join(format!("skylight_{l:06}.npy")));
+        assert_eq!(shape, [6, 12, 16]);
+        let a = export(v["a"].as_u64().unwrap());
+        let want: Vec<f64> = match v["b"].as_u64() {
+            Some(b) => {
+                fades += 1;
+                let (b, w) = (export(b), v["w"].as_f64().unwrap());
+                a.iter()
+                    .zip(&b)
+                    .map(|(&x, &y)| w * x as f64 + (1.0 - w) * y as f64)
+                    .collect()
+            }
+            None => a.iter().map(|&x| x as f64).collect(),
+        };
+        for (k, (&g, &w)) in sky.iter().zip(&want).enumerate() {
+            assert!(
+                (g as f64 - w).abs() <= info.scale as f64,
+                "frame {l} voxel {k}: {g} vs {w}"
+            );
+        }
+    }
+    assert!(fades > 0, "no crossfade in 30 frames");
+    let raw = dir.path().join("raw");
+    ok(&play(&[
+        "stream",
+        s(&pkg),
+        "--frames",
+        "2",
+        "--out",
+        s(&raw),
+        "--format",
+        "raw",
+    ]));
+    assert_eq!(
+        std::fs::read(raw.join("skylight_000001.raw"))
+            .unwrap()
+            .len(),
+        6 * 12 * 16
+    );
+    let o2 = play(&["inspect", s(&pkg)]);
+    ok(&o2);
+    assert!(
+        text(&o2.stdout).contains("skylight"),
+        "{}",
+        text(&o2.stdout)
+    );
+    // A package without the channel: a clear error naming the file.
+    let plain = package(dir.path(), "plain.cloudloop", &Opts::default());
+    let e = play(&[
+        "export",
+        s(&plain),
+        "--frame",
+        "1",
+        "--channel",
+        "skylight",
+        "--out",
+        s(&dir.path().join("none.npy")),
+    ]);
+    assert_eq!(e.status.code(), Some(1));
+    let msg = text(&e.stderr);
+    assert!(
+        msg.contains("plain.cloudloop") && msg.contains("no skylight channel"),
+        "{msg}"
+    );
+    assert!(!dir.path().join("none.npy").exists());
+}

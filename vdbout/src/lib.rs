@@ -8,9 +8,10 @@
 //! the file format, so the version is pinned).
 //!
 //! A frame holds two float grids, `density` and `sun_transmittance` (the blended attenuation
-//! L), both with the density's active topology: a voxel is active where density > 0; the
-//! density background is 0, the transmittance background 1 (so a transmittance voxel outside
-//! the cloud reads as 1, unshadowed). Only the 8³ leaves that hold an active voxel are stored
+//! L), and a third, `sky_visibility` (the blended sky visibility S, issue 14), when the package
+//! has a skylight channel, all with the density's active topology: a voxel is active where
+//! density > 0; the density background is 0, the transmittance and sky visibility backgrounds
+//! 1 (so a voxel outside the cloud reads as 1, unshadowed). Only the 8³ leaves that hold an active voxel are stored
 //! (the standard 5-4-3 tree). The package voxel `p` is stored at index coordinate
 //! `p + index_origin` and the grid transform is the package's `index_to_world` shifted by that
 //! origin, so an exported frame overlays the source simulation exactly in world space (and
@@ -32,6 +33,9 @@ use cloudloop_format::atomic::AtomicFile;
 pub const DENSITY_GRID: &str = "density";
 /// Name of the transmittance grid in every file.
 pub const TRANSMITTANCE_GRID: &str = "sun_transmittance";
+
+/// Name of the sky visibility grid (frames with a skylight channel).
+pub const SKY_GRID: &str = "sky_visibility";
 
 /// Why a frame could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -86,6 +90,8 @@ pub struct Frame<'a> {
     pub density: &'a [f32],
     /// Sun transmittance L per voxel.
     pub transmittance: &'a [f32],
+    /// Sky visibility S per voxel (the `sky_visibility` grid), when the package has one.
+    pub sky_visibility: Option<&'a [f32]>,
 }
 
 impl Frame<'_> {
@@ -125,6 +131,20 @@ impl Frame<'_> {
                 "transmittance voxel {i} is {}",
                 self.transmittance[i]
             )));
+        }
+        if let Some(sky) = self.sky_visibility {
+            if sky.len() != n {
+                return Err(Error::input(format!(
+                    "grid {nx}x{ny}x{nz} needs {n} sky visibility values, got {}",
+                    sky.len()
+                )));
+            }
+            if let Some(i) = sky.iter().position(|v| !v.is_finite()) {
+                return Err(Error::input(format!(
+                    "sky visibility voxel {i} is {}",
+                    sky[i]
+                )));
+            }
         }
         GridTransform::of(self).map(|_| ())
     }

@@ -45,8 +45,8 @@
 
 use rayon::prelude::*;
 
-use crate::sparse::{build_leaves, child_offset, node_origin, runs, Leaf, LEAF_VOXELS};
-use crate::{Error, Frame, GridTransform, DENSITY_GRID, TRANSMITTANCE_GRID};
+use crate::sparse::{build_leaves, child_offset, node_origin, runs, Grid, Leaf, LEAF_VOXELS};
+use crate::{Error, Frame, GridTransform};
 
 /// `NANOVDB_MAGIC_NUMBER` ("NanoVDB0").
 pub const MAGIC: u64 = 0x3042_4456_6f6e_614e;
@@ -170,16 +170,17 @@ fn leaf_stats(l: &Leaf, values: &[f32; LEAF_VOXELS]) -> Stats {
 pub fn encode(frame: &Frame<'_>, out: &mut Vec<u8>) -> Result<(usize, u64), Error> {
     let transform = GridTransform::of(frame)?;
     let leaves = build_leaves(frame)?;
-    let grids = [
-        grid_buffer(DENSITY_GRID, 0.0, &leaves, false, &transform),
-        grid_buffer(TRANSMITTANCE_GRID, 1.0, &leaves, true, &transform),
-    ];
+    let kinds = Grid::of(frame);
+    let grids: Vec<Vec<u8>> = kinds
+        .iter()
+        .map(|&g| grid_buffer(g, &leaves, &transform))
+        .collect();
     // Segment header.
     out.extend_from_slice(&MAGIC.to_le_bytes());
     out.extend_from_slice(&version_word().to_le_bytes());
     out.extend_from_slice(&(grids.len() as u16).to_le_bytes());
     out.extend_from_slice(&0u16.to_le_bytes()); // Codec::NONE
-    for (name, g) in [DENSITY_GRID, TRANSMITTANCE_GRID].iter().zip(&grids) {
+    for (name, g) in kinds.iter().map(|k| k.name()).zip(&grids) {
         let mut m = [0u8; 176];
         let size = g.len() as u64;
         put_u64(&mut m, 0, size); // grid size
@@ -209,13 +210,8 @@ pub fn encode(frame: &Frame<'_>, out: &mut Vec<u8>) -> Result<(usize, u64), Erro
 }
 
 /// One complete NanoVDB grid buffer.
-fn grid_buffer(
-    name: &str,
-    background: f32,
-    leaves: &[Leaf],
-    transmittance: bool,
-    t: &GridTransform,
-) -> Vec<u8> {
+fn grid_buffer(grid: Grid, leaves: &[Leaf], t: &GridTransform) -> Vec<u8> {
+    let (name, background) = (grid.name(), grid.background());
     // Node lists in breadth-first order: uppers, lowers (ranges of leaves in tree order).
     let uppers = runs(leaves, 12);
     let lowers = runs(leaves, 7);
@@ -232,11 +228,7 @@ fn grid_buffer(
         .par_chunks_mut(LEAF_SIZE)
         .zip(leaves.par_iter())
         .map(|(slot, l)| {
-            let v = if transmittance {
-                &l.transmittance
-            } else {
-                &l.density
-            };
+            let v = l.values(grid);
             let s = leaf_stats(l, v);
             for a in 0..3 {
                 put_i32(slot, 4 * a, s.lo[a]);

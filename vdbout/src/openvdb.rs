@@ -1,5 +1,6 @@
 //! The OpenVDB writer: one `.vdb` file (file format version 224, what OpenVDB 10 writes) holding
-//! the `density` and `sun_transmittance` float grids of one frame.
+//! the `density` and `sun_transmittance` float grids of one frame (and `sky_visibility` when
+//! the frame has one).
 //!
 //! Facts this module relies on, from the reference implementation
 //! (AcademySoftwareFoundation/openvdb at v10.0.1, `openvdb/openvdb/...`); all numbers are
@@ -54,8 +55,8 @@ use flate2::{Compress, Compression, FlushCompress, Status};
 use rayon::prelude::*;
 use std::hash::{Hash, Hasher};
 
-use crate::sparse::{active_bbox, build_leaves, child_offset, node_origin, runs, Leaf};
-use crate::{Error, Frame, GridTransform, VdbCodec, VdbOptions, DENSITY_GRID, TRANSMITTANCE_GRID};
+use crate::sparse::{active_bbox, build_leaves, child_offset, node_origin, runs, Grid, Leaf};
+use crate::{Error, Frame, GridTransform, VdbCodec, VdbOptions};
 
 /// `OPENVDB_MAGIC` (version.h).
 pub const MAGIC: i64 = 0x5644_4220;
@@ -93,27 +94,11 @@ pub fn encode(
     let uuid_at = out.len();
     out.extend_from_slice(&[b'0'; 36]);
     put_u32(out, 0); // file-level metadata: none
-    put_i32(out, 2);
-    write_grid(
-        out,
-        start,
-        DENSITY_GRID,
-        0.0,
-        &leaves,
-        false,
-        &transform,
-        opts,
-    );
-    write_grid(
-        out,
-        start,
-        TRANSMITTANCE_GRID,
-        1.0,
-        &leaves,
-        true,
-        &transform,
-        opts,
-    );
+    let grids = Grid::of(frame);
+    put_i32(out, grids.len() as i32);
+    for &g in grids {
+        write_grid(out, start, g, &leaves, &transform, opts);
+    }
     // A UUID derived from the content: the same frame gives the same file, different frames
     // (almost surely) different tags. Version-4 layout, lowercase hex (boost's `to_string`).
     let mut h = std::collections::hash_map::DefaultHasher::new();
@@ -142,13 +127,12 @@ pub fn encode(
 fn write_grid(
     out: &mut Vec<u8>,
     start: usize,
-    name: &str,
-    background: f32,
+    grid: Grid,
     leaves: &[Leaf],
-    transmittance: bool,
     transform: &GridTransform,
     opts: VdbOptions,
 ) {
+    let (name, background) = (grid.name(), grid.background());
     let flags = COMPRESS_ACTIVE_MASK
         | match opts.codec {
             VdbCodec::Zip => COMPRESS_ZIP,
@@ -213,11 +197,7 @@ fn write_grid(
     let encoded: Vec<Vec<u8>> = leaves
         .par_iter()
         .map_init(zlib, |z, l| {
-            let v = if transmittance {
-                &l.transmittance
-            } else {
-                &l.density
-            };
+            let v = l.values(grid);
             leaf_buffer(z, l, v, opts, flags)
         })
         .collect();

@@ -16,18 +16,61 @@ use crate::{Error, Frame};
 /// Voxels per leaf (8³).
 pub(crate) const LEAF_VOXELS: usize = 512;
 
+/// The grids of a frame file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Grid {
+    Density,
+    Transmittance,
+    Sky,
+}
+
+impl Grid {
+    /// The grids `frame` writes, in file order.
+    pub fn of(frame: &Frame<'_>) -> &'static [Grid] {
+        if frame.sky_visibility.is_some() {
+            &[Grid::Density, Grid::Transmittance, Grid::Sky]
+        } else {
+            &[Grid::Density, Grid::Transmittance]
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Grid::Density => crate::DENSITY_GRID,
+            Grid::Transmittance => crate::TRANSMITTANCE_GRID,
+            Grid::Sky => crate::SKY_GRID,
+        }
+    }
+    /// 0 for density, 1 (unshadowed) for transmittance and sky visibility.
+    pub fn background(self) -> f32 {
+        match self {
+            Grid::Density => 0.0,
+            _ => 1.0,
+        }
+    }
+}
+
 /// One 8³ leaf: its origin (a multiple of 8), the active mask (bit `i` of word `i >> 6` is
-/// voxel offset `i`) and both grids' values by voxel offset. Inactive voxels hold the grid's
-/// background (0 for density, 1 for transmittance).
+/// voxel offset `i`) and every grid's values by voxel offset. Inactive voxels hold the grid's
+/// background (0 for density, 1 for transmittance and sky visibility).
 #[derive(Debug, Clone)]
 pub(crate) struct Leaf {
     pub origin: [i32; 3],
     pub mask: [u64; 8],
     pub density: [f32; LEAF_VOXELS],
     pub transmittance: [f32; LEAF_VOXELS],
+    /// All 1 when the frame has no sky visibility.
+    pub sky: [f32; LEAF_VOXELS],
 }
 
 impl Leaf {
+    pub fn values(&self, grid: Grid) -> &[f32; LEAF_VOXELS] {
+        match grid {
+            Grid::Density => &self.density,
+            Grid::Transmittance => &self.transmittance,
+            Grid::Sky => &self.sky,
+        }
+    }
+
     pub fn active(&self) -> u32 {
         self.mask.iter().map(|w| w.count_ones()).sum()
     }
@@ -174,6 +217,7 @@ fn leaf_at(frame: &Frame<'_>, origin: [i32; 3]) -> Option<Leaf> {
         mask: [0; 8],
         density: [0.0; LEAF_VOXELS],
         transmittance: [1.0; LEAF_VOXELS],
+        sky: [1.0; LEAF_VOXELS],
     };
     for z in zr {
         let lz = (z as i32 + o[2] - origin[2]) as usize;
@@ -188,6 +232,9 @@ fn leaf_at(frame: &Frame<'_>, origin: [i32; 3]) -> Option<Leaf> {
                     leaf.mask[i >> 6] |= 1 << (i & 63);
                     leaf.density[i] = d;
                     leaf.transmittance[i] = frame.transmittance[base + x];
+                    if let Some(sky) = frame.sky_visibility {
+                        leaf.sky[i] = sky[base + x];
+                    }
                 }
             }
         }
@@ -226,6 +273,7 @@ mod tests {
             index_to_world: crate::identity(),
             density: &density,
             transmittance: &trans,
+            sky_visibility: None,
         };
         let leaves = build_leaves(&frame).unwrap();
         let (lo, hi, count) = active_bbox(&leaves).unwrap();

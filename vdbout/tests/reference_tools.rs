@@ -144,17 +144,21 @@ fn reference_tools_read_every_grid_and_value() {
         "/usr/bin/python3 cannot import pyopenvdb: install the Debian package python3-openvdb"
     );
     let dir = tempfile::tempdir().unwrap();
-    for case in cases() {
+    for (ci, case) in cases().into_iter().enumerate() {
         let [nx, ny, nz] = case.dims;
         let n = nx * ny * nz;
         let mut density = vec![0.0f32; n];
         let mut trans = vec![0.0f32; n];
+        // Every other case carries the third grid, sky_visibility.
+        let with_sky = ci % 2 == 0;
+        let mut sky = vec![0.0f32; n];
         for z in 0..nz {
             for y in 0..ny {
                 for x in 0..nx {
                     let i = x + nx * (y + ny * z);
                     density[i] = (case.density)(x, y, z);
                     trans[i] = 0.2 + 0.8 * ((x * 31 + y * 17 + z * 7) % 101) as f32 / 100.0;
+                    sky[i] = 0.1 + 0.9 * ((x * 7 + y * 29 + z * 13) % 97) as f32 / 96.0;
                 }
             }
         }
@@ -170,11 +174,24 @@ fn reference_tools_read_every_grid_and_value() {
             index_to_world: m,
             density: &density,
             transmittance: &trans,
+            sky_visibility: with_sky.then_some(&sky[..]),
+        };
+        let grids: &[&str] = if with_sky {
+            &["density", "sun_transmittance", "sky_visibility"]
+        } else {
+            &["density", "sun_transmittance"]
         };
         let d = dir.path().join(format!("{}_density.f32", case.name));
         let t = dir.path().join(format!("{}_trans.f32", case.name));
+        let s = dir.path().join(format!("{}_sky.f32", case.name));
         write_f32(&d, &density);
         write_f32(&t, &trans);
+        write_f32(&s, &sky);
+        let sky_spec = if with_sky {
+            format!(r#", "sky": "{}""#, s.display())
+        } else {
+            String::new()
+        };
         let active = density.iter().filter(|&&v| v > 0.0).count();
         let mut bbox: Option<([i32; 3], [i32; 3])> = None;
         for (i, _) in density.iter().enumerate().filter(|(_, &v)| v > 0.0) {
@@ -191,12 +208,13 @@ fn reference_tools_read_every_grid_and_value() {
         }
         let spec = |half: bool| {
             format!(
-                r#"{{"dims": {:?}, "origin": {:?}, "density": "{}", "transmittance": "{}",
+                r#"{{"dims": {:?}, "origin": {:?}, "density": "{}", "transmittance": "{}"{},
                     "index_to_world": {:?}, "half": {}}}"#,
                 case.dims,
                 case.origin,
                 d.display(),
                 t.display(),
+                sky_spec,
                 case.index_to_world,
                 if half { "true" } else { "false" }
             )
@@ -234,18 +252,18 @@ fn reference_tools_read_every_grid_and_value() {
                 .arg(spec(opts.half)));
             assert!(out.starts_with("ok: "), "{out}");
             let listing = run(Command::new(&vdb_print).arg("-l").arg(&path));
-            for grid in ["density", "sun_transmittance"] {
+            for grid in grids {
                 assert!(listing.contains(&format!("Name: {grid}")), "{listing}");
             }
             let counts: Vec<usize> = field(&listing, "Number of active voxels:")
                 .iter()
                 .map(|v| v.replace(',', "").parse().unwrap())
                 .collect();
-            assert_eq!(counts, [active, active], "{listing}");
+            assert_eq!(counts, vec![active; grids.len()], "{listing}");
             if let Some((lo, hi)) = bbox {
                 let want = format!("{lo:?} -> {hi:?}");
                 let boxes = field(&listing, "Bounding box of active voxels:");
-                assert_eq!(boxes, [want.clone(), want], "{listing}");
+                assert_eq!(boxes, vec![want; grids.len()], "{listing}");
             }
             let a = case.index_to_world;
             let uniform =
@@ -253,21 +271,21 @@ fn reference_tools_read_every_grid_and_value() {
             if uniform {
                 let vs = field(&listing, "voxel size:");
                 let want = a[0][0].to_string();
-                assert_eq!(vs, [want.clone(), want], "{listing}");
+                assert_eq!(vs, vec![want; grids.len()], "{listing}");
             }
         }
 
         let nvdb = dir.path().join(format!("{}.nvdb", case.name));
         write_nvdb(&nvdb, &frame).unwrap();
         let v = run(Command::new(&validate).arg("-v").arg(&nvdb));
-        assert_eq!(v.matches(": passed").count(), 2, "{v}");
+        assert_eq!(v.matches(": passed").count(), grids.len(), "{v}");
         assert!(!v.contains("failed"), "{v}");
         let p = run(Command::new(&nano_print).arg(&nvdb));
         let rows: Vec<&str> = p.lines().filter(|l| l.contains(" float ")).collect();
-        assert_eq!(rows.len(), 2, "{p}");
-        for (row, grid) in rows.iter().zip(["density", "sun_transmittance"]) {
+        assert_eq!(rows.len(), grids.len(), "{p}");
+        for (row, grid) in rows.iter().zip(grids) {
             let cols: Vec<&str> = row.split_whitespace().collect();
-            assert_eq!(cols[1], grid, "{p}");
+            assert_eq!(cols[1], *grid, "{p}");
             assert!(cols.contains(&"FOG") && cols.contains(&"32.4.2"), "{p}");
             assert!(cols.contains(&active.to_string().as_str()), "{p}");
         }

@@ -3,6 +3,7 @@
 usage: /usr/bin/python3 check_vdb.py FILE.vdb SPEC_JSON
 
 SPEC_JSON: {"dims": [nx, ny, nz], "origin": [ox, oy, oz], "density": PATH, "transmittance": PATH,
+            "sky": PATH (optional: the sky_visibility grid),
             "index_to_world": 4x4 row-major world = M (i, j, k, 1) of the grid's index, "half": bool}
 PATH: a .npy of shape (nz, ny, nx) or raw little-endian float32 in that order.
 Checks grid names, class, backgrounds, half flag, active voxel count and topology (density > 0),
@@ -30,11 +31,13 @@ def load(p):
 
 
 D, T = load(spec["density"]), load(spec["transmittance"])
+S = load(spec["sky"]) if spec.get("sky") else None
 active = D > 0
 count = int(active.sum())
 grids, _ = vdb.readAll(path)
 names = sorted(g.name for g in grids)
-assert names == ["density", "sun_transmittance"], names
+want_names = ["density", "sun_transmittance"] + (["sky_visibility"] if S is not None else [])
+assert names == sorted(want_names), names
 idx = np.argwhere(active)
 for g in grids:
     dens = g.name == "density"
@@ -68,9 +71,10 @@ for g in grids:
     got = np.zeros(D.shape, np.float32)
     got.fill(-7.0)
     g.copyToArray(got, ijk=tuple(int(v) for v in origin))
-    want = D if dens else np.where(active, T, np.float32(1.0))
+    other = S if g.name == "sky_visibility" else T
+    want = D if dens else np.where(active, other, np.float32(1.0))
     if spec["half"]:
         want = want.astype(np.float16).astype(np.float32)
     bad = np.argwhere(got != want)
     assert len(bad) == 0, (g.name, len(bad), bad[:3], got[tuple(bad[0])], want[tuple(bad[0])])
-print("ok: %s: 2 grids, %d active voxels" % (path, count))
+print("ok: %s: %d grids, %d active voxels" % (path, len(grids), count))

@@ -46,6 +46,7 @@ impl Ctx {
             index_to_world: meta.index_to_world,
             density: &density,
             transmittance: &trans,
+            sky_visibility: None,
         };
         let dir = self.tmp.join("export");
         std::fs::create_dir_all(&dir).with_context(|| dir.display().to_string())?;

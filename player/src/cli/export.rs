@@ -14,6 +14,8 @@ use cloudloop_format::{Package, TransitionTable, TransitionsExport};
 pub enum ChannelArg {
     Density,
     Attenuation,
+    /// The sky visibility S (packages baked with `--skylight N`).
+    Skylight,
 }
 
 #[derive(Debug, clap::Args)]
@@ -113,6 +115,15 @@ fn export_frame(pkg: &Package, f: u32, ch: ChannelArg, out: &Path) -> Result<()>
     let c = match ch {
         ChannelArg::Density => 0,
         ChannelArg::Attenuation => 1,
+        ChannelArg::Skylight => pkg
+            .meta()
+            .channel_index(cloudloop_format::ChannelKind::Skylight)
+            .with_context(|| {
+                format!(
+                    "{}: the package has no skylight channel (bake it with --skylight N)",
+                    pkg.path().display()
+                )
+            })?,
     };
     let values = cloudloop_player::player::source_plane_f32(pkg, f as usize, c)?;
     write_npy(out, &zyx(pkg.dims()), &values)

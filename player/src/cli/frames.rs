@@ -21,14 +21,15 @@ use cloudloop_vdbout::{Frame, VdbCodec, VdbOptions};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum OutFormat {
-    /// float32 .npy, dequantized, shape (nz, ny, nx): density_%06d.npy, attenuation_%06d.npy.
+    /// float32 .npy, dequantized, shape (nz, ny, nx): density_%06d.npy, attenuation_%06d.npy
+    /// (and skylight_%06d.npy for packages with a skylight channel).
     Npy,
     /// The quantized bytes as stored (little-endian u16 for 16-bit channels).
     Raw,
-    /// OpenVDB frame_%06d.vdb: float grids `density` and `sun_transmittance`, sparse, in the
-    /// source's world transform (Blender, Houdini, Unreal).
+    /// OpenVDB frame_%06d.vdb: float grids `density` and `sun_transmittance` (and
+    /// `sky_visibility`), sparse, in the source's world transform (Blender, Houdini, Unreal).
     Vdb,
-    /// NanoVDB 32.4 frame_%06d.nvdb with the same two grids, uncompressed.
+    /// NanoVDB 32.4 frame_%06d.nvdb with the same grids, uncompressed.
     Nvdb,
 }
 
@@ -63,19 +64,23 @@ impl VdbArgs {
     }
 }
 
-/// The file names of output frame `l` in `format` (vdb and nvdb hold both grids in one file).
-fn frame_names(format: OutFormat, l: u64) -> [Option<String>; 2] {
+/// The file names of output frame `l` in `format`: density, attenuation, skylight (vdb and
+/// nvdb hold every grid in one file; the skylight file is only written for packages with the
+/// channel).
+fn frame_names(format: OutFormat, l: u64) -> [Option<String>; 3] {
     match format {
         OutFormat::Npy => [
             Some(format!("density_{l:06}.npy")),
             Some(format!("attenuation_{l:06}.npy")),
+            Some(format!("skylight_{l:06}.npy")),
         ],
         OutFormat::Raw => [
             Some(format!("density_{l:06}.raw")),
             Some(format!("attenuation_{l:06}.raw")),
+            Some(format!("skylight_{l:06}.raw")),
         ],
-        OutFormat::Vdb => [Some(format!("frame_{l:06}.vdb")), None],
-        OutFormat::Nvdb => [Some(format!("frame_{l:06}.nvdb")), None],
+        OutFormat::Vdb => [Some(format!("frame_{l:06}.vdb")), None, None],
+        OutFormat::Nvdb => [Some(format!("frame_{l:06}.nvdb")), None, None],
     }
 }
 
@@ -84,6 +89,7 @@ fn is_frame_file(name: &str) -> bool {
     let planes = ["npy", "raw"];
     is_numbered(name, "density_", &planes)
         || is_numbered(name, "attenuation_", &planes)
+        || is_numbered(name, "skylight_", &planes)
         || is_numbered(name, "frame_", &["vdb", "nvdb"])
 }
 
@@ -97,6 +103,7 @@ pub struct FrameFiles {
     index_to_world: [[f64; 4]; 4],
     density: Vec<f32>,
     attenuation: Vec<f32>,
+    skylight: Vec<f32>,
 }
 
 impl FrameFiles {
@@ -111,30 +118,43 @@ impl FrameFiles {
             index_to_world: meta.index_to_world,
             density: Vec::new(),
             attenuation: Vec::new(),
+            skylight: Vec::new(),
         }
     }
 
     /// Writes output frame `f` (named by its output frame number).
     pub fn write(&mut self, f: &FrameView<'_>) -> Result<()> {
-        let [first, second] = frame_names(self.format, f.spec.frame);
+        let [first, second, third] = frame_names(self.format, f.spec.frame);
         let first = self
             .dir
             .join(first.expect("every format names its first file"));
         if self.format == OutFormat::Raw {
             write_file(&first, f.density)?;
             let second = second.expect("raw writes two planes");
-            return write_file(self.dir.join(second), f.attenuation);
+            write_file(self.dir.join(second), f.attenuation)?;
+            if let (Some(sky), Some(third)) = (f.skylight, third) {
+                write_file(self.dir.join(third), sky)?;
+            }
+            return Ok(());
         }
         self.density.resize(f.voxels(), 0.0);
         self.attenuation.resize(f.voxels(), 0.0);
         f.density_f32(&mut self.density)?;
         f.attenuation_f32(&mut self.attenuation)?;
+        let sky = if f.has_skylight() {
+            self.skylight.resize(f.voxels(), 0.0);
+            f.skylight_f32(&mut self.skylight)?;
+            Some(&self.skylight[..])
+        } else {
+            None
+        };
         let frame = Frame {
             dims: f.dims,
             index_origin: self.index_origin,
             index_to_world: self.index_to_world,
             density: &self.density,
             transmittance: &self.attenuation,
+            sky_visibility: sky,
         };
         match self.format {
             OutFormat::Npy => {
@@ -142,6 +162,9 @@ impl FrameFiles {
                 write_npy(&first, &shape, &self.density)?;
                 let second = second.expect("npy writes two planes");
                 write_npy(self.dir.join(second), &shape, &self.attenuation)?;
+                if let (Some(sky), Some(third)) = (sky, third) {
+                    write_npy(self.dir.join(third), &shape, sky)?;
+                }
             }
             OutFormat::Vdb => {
                 cloudloop_vdbout::write_vdb(&first, &frame, self.vdb)?;
