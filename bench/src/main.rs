@@ -48,6 +48,8 @@ pub struct Config {
     pub distance_reps: usize,
     /// `--only build-step`: the workload and the build-step section alone.
     pub only_build_step: bool,
+    /// `--only skylight`: the skylight section alone.
+    pub only_skylight: bool,
 }
 
 impl Config {
@@ -65,6 +67,7 @@ impl Config {
             scale_frames: 16,
             distance_reps: 3,
             only_build_step: false,
+            only_skylight: false,
         }
     }
     fn full() -> Config {
@@ -81,6 +84,7 @@ impl Config {
             scale_frames: 32,
             distance_reps: 2,
             only_build_step: false,
+            only_skylight: false,
         }
     }
 }
@@ -92,10 +96,25 @@ fn samples_dir() -> Option<PathBuf> {
         .find(|p| p.join("mantaflow-steady").is_dir())
 }
 
-const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-step]
+/// The sample folders of the skylight section: the shipped samples, then those listed in
+/// `CLOUDLOOP_BENCH_SKY_SAMPLES` (colon-separated).
+fn sky_samples() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = samples_dir()
+        .map(|d| vec![d.join("mantaflow-steady"), d.join("mantaflow-plume")])
+        .unwrap_or_default();
+    if let Some(extra) = std::env::var_os("CLOUDLOOP_BENCH_SKY_SAMPLES") {
+        v.extend(std::env::split_paths(&extra).filter(|p| p.is_dir()));
+    }
+    v
+}
+
+const USAGE: &str =
+    "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
+  --only skylight    the machine limits and the skylight section only (samples/, plus the
+                     sample folders listed in CLOUDLOOP_BENCH_SKY_SAMPLES, colon-separated)
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -127,8 +146,11 @@ fn main() -> ExitCode {
     match only.as_deref() {
         None => {}
         Some("build-step") => cfg.only_build_step = true,
+        Some("skylight") => cfg.only_skylight = true,
         Some(other) => {
-            eprintln!("cloudloop-bench: --only {other:?}: the only section is build-step\n{USAGE}");
+            eprintln!(
+                "cloudloop-bench: --only {other:?}: the sections are build-step and skylight\n{USAGE}"
+            );
             return ExitCode::from(2);
         }
     }
@@ -177,6 +199,11 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     let lim = stages::limits(&mut r, cfg);
 
     let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
+    if cfg.only_skylight {
+        ctx.skylight(&mut r, &sky_samples())?;
+        r.summary();
+        return r.take_write_error().map_or(Ok(()), Err);
+    }
     ctx.workload(&mut r)?;
     if cfg.only_build_step {
         ctx.write_workload(&mut r)?;
@@ -193,6 +220,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         Some(dir) => ctx.bake_samples(&mut r, dir)?,
         None => r.note("samples/ not found: the shipped-sample rows are skipped"),
     }
+    ctx.skylight(&mut r, &sky_samples())?;
     ctx.player(&mut r)?;
     ctx.export(&mut r)?;
     ctx.embed(&mut r)?;

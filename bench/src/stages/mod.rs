@@ -1,6 +1,7 @@
 //! The sections of the table, one file per stage, in the order they run: machine limits (here),
 //! `workload`, `distance` (eq. 1), `attenuation` (eq. 3), `bake` (end to end, as a child
-//! process), `player`, `export` (.vdb/.nvdb frames), `embed` (the C API and the Python
+//! process), `skylight` (issue 14: the error/time table of N and the crossfade blend of S),
+//! `player`, `export` (.vdb/.nvdb frames), `embed` (the C API and the Python
 //! iterator against the player), `blend` (eq. 5 vs eq. 6), `loops` (seamless loops vs a
 //! half-offset crossfade loop), the renderer (here, measured by `crate::render`), `scaling`, and
 //! `build_step` (`--if-changed` against the bake).
@@ -15,6 +16,7 @@ mod export;
 mod loops;
 mod player;
 mod scaling;
+mod skylight;
 mod workload;
 
 use std::path::{Path, PathBuf};
