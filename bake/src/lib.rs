@@ -4,7 +4,7 @@
 //! [`ingest`] (frames on disk → dense f32 volumes), [`distance`] (eq. 1), [`transition`]
 //! (window cost, exp(-D'/σ), pruning, future cost, strongly connected component),
 //! [`attenuation`] (eq. 3), [`skylight`] (sky visibility, eq. 3 summed over the sky),
-//! [`quantize`], and [`pipeline`] which runs them and writes the package.
+//! [`quantize`], [`extinction`] (`--extinction auto`), and [`pipeline`] which runs them and writes the package.
 //! Simulated test sequences are the `cloudloop-synth` crate's; command-line support is
 //! `cloudloop-cli`'s; [`record`] is the canonical record of the options a package was baked
 //! with. [`incremental`] runs the bake as a build step (the `--if-changed` up-to-date check) and
@@ -14,6 +14,7 @@
 pub mod attenuation;
 pub mod depfile;
 pub mod distance;
+pub mod extinction;
 pub mod incremental;
 pub mod ingest;
 pub mod pipeline;

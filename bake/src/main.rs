@@ -60,9 +60,11 @@ struct Args {
     /// Direction toward the sun in grid index space (x,y,z; z up for Blender), any length.
     #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true, default_value = "0.45,-0.3,0.84")]
     sun: [f32; 3],
-    /// Extinction K per unit density per voxel length (eq. 3).
-    #[arg(long, default_value_t = pipeline::DEFAULT_EXTINCTION)]
-    extinction: f32,
+    /// Extinction K per unit density per voxel length (eq. 3), or `auto`: chosen from the data
+    /// so that the 95th percentile of the column optical depth toward the sun is 4 (printed,
+    /// and stored like an explicit K).
+    #[arg(long, value_name = "K|auto", default_value = "auto", value_parser = parse_extinction)]
+    extinction: Extinction,
     /// Sky directions N of the skylight channel: the sky visibility S = Σ c_k exp(-τ(ω_k)) over
     /// N directions of the upper hemisphere, one eq. 3 sweep each (N× the sun attenuation's
     /// cost); 0 bakes no skylight channel. At most 4096.
@@ -163,6 +165,19 @@ impl Observer for Bars {
     }
 }
 
+/// `--extinction`: `auto` or a number (checked by the pipeline).
+#[derive(Debug, Clone, Copy)]
+struct Extinction(Option<f32>);
+
+fn parse_extinction(s: &str) -> Result<Extinction, String> {
+    if s == "auto" {
+        return Ok(Extinction(None));
+    }
+    s.parse::<f32>()
+        .map(|k| Extinction(Some(k)))
+        .map_err(|e| format!("{s:?}: {e} (a number, or auto)"))
+}
+
 fn summary_text(s: &BakeSummary) -> String {
     use std::fmt::Write;
     let mut t = String::new();
@@ -178,6 +193,16 @@ fn summary_text(s: &BakeSummary) -> String {
             "  union of active boxes {lo:?} -> {hi:?} (index space, inclusive)"
         );
     }
+    let _ = writeln!(
+        t,
+        "  extinction K {}{}",
+        s.extinction,
+        if s.extinction_auto {
+            " (auto: the 95th percentile of the column optical depth toward the sun is 4)"
+        } else {
+            ""
+        }
+    );
     for st in &s.stages {
         let _ = writeln!(t, "  {:<20} {:>8.3} s", st.stage, st.seconds);
     }
@@ -316,7 +341,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         }),
         clamp: args.clamp,
         sun: args.sun,
-        extinction: args.extinction,
+        extinction: args.extinction.0,
         skylight: args.skylight as usize,
         transition: t,
         codec: match args.codec {

@@ -21,7 +21,8 @@ use crate::transition::{self, TransitionOptions};
 
 /// Default sun direction (toward the sun, index space, z up): high and from the +x/-y side.
 pub const DEFAULT_SUN: [f32; 3] = [0.45, -0.3, 0.84];
-/// Default extinction K per unit density per voxel length.
+/// Extinction K per unit density per voxel length for a sequence without density under
+/// `--extinction auto` (the default; see [`crate::extinction`]).
 pub const DEFAULT_EXTINCTION: f32 = 0.5;
 /// Default number of sky directions of the skylight channel ([`skylight::sky_directions`]);
 /// 0 bakes no skylight channel.
@@ -39,7 +40,9 @@ pub struct BakeOptions {
     pub clamp: bool,
     /// Toward the sun; normalised by the bake.
     pub sun: [f32; 3],
-    pub extinction: f32,
+    /// K per unit density per voxel length (eq. 3); `None`: `--extinction auto`, chosen from
+    /// the data ([`crate::extinction::auto_extinction`]).
+    pub extinction: Option<f32>,
     /// Sky directions N of the skylight channel (`--skylight N`); 0: no channel.
     pub skylight: usize,
     pub transition: TransitionOptions,
@@ -57,7 +60,7 @@ impl Default for BakeOptions {
             raw: None,
             clamp: false,
             sun: DEFAULT_SUN,
-            extinction: DEFAULT_EXTINCTION,
+            extinction: None,
             skylight: DEFAULT_SKYLIGHT as usize,
             transition: TransitionOptions {
                 interval: DEFAULT_INTERVAL,
@@ -136,6 +139,10 @@ pub struct BakeSummary {
     /// Distinct frames shown by endless playback.
     pub reachable_frames: u32,
     pub sigma: f64,
+    /// K used (eq. 3): the `--extinction` given, or the one `auto` chose.
+    pub extinction: f32,
+    /// Whether K was chosen by `--extinction auto`.
+    pub extinction_auto: bool,
     pub warnings: Vec<String>,
 }
 
@@ -196,10 +203,9 @@ pub fn bake(
 ) -> Result<BakeSummary, BakeError> {
     let t_all = Instant::now();
     let sun = normalise_sun(opts.sun)?;
-    if !(opts.extinction.is_finite() && opts.extinction >= 0.0) {
+    if let Some(k) = opts.extinction.filter(|k| !(k.is_finite() && *k >= 0.0)) {
         return Err(BakeError::Options(format!(
-            "--extinction {} must be a finite number ≥ 0",
-            opts.extinction
+            "--extinction {k} must be a finite number ≥ 0 (or auto)"
         )));
     }
     if opts.bits != 8 && opts.bits != 16 {
@@ -285,6 +291,9 @@ pub fn bake(
         })
         .collect();
     let max_density = summaries.iter().map(|s| s.max).fold(0f32, f32::max);
+    let extinction = opts
+        .extinction
+        .unwrap_or_else(|| crate::extinction::auto_extinction(&seq.frames, dims, sun));
     let mut channels = vec![
         density_channel(opts.bits, max_density),
         attenuation_channel(opts.bits),
@@ -310,7 +319,7 @@ pub fn bake(
         index_origin: seq.index_origin,
         voxel_size: seq.voxel_size,
         sun_direction: sun,
-        extinction: opts.extinction,
+        extinction,
         interval: m as u32,
         transition: model.params.clone(),
         channels: channels.clone(),
@@ -329,13 +338,13 @@ pub fn bake(
     let (mut sky, mut sky_scratch) = (vec![0f32; sky_len], skylight::SkyScratch::new());
     let chunk_bytes = chunk_slices * dims[0] * dims[1] * bpv;
     for frame in &seq.frames {
-        attenuation::attenuation(frame, dims, sun, opts.extinction, &mut l);
+        attenuation::attenuation(frame, dims, sun, extinction, &mut l);
         if !sky_dirs.is_empty() {
             skylight::sky_visibility(
                 frame,
                 dims,
                 &sky_dirs,
-                opts.extinction,
+                extinction,
                 &mut sky,
                 &mut sky_scratch,
             );
@@ -394,6 +403,8 @@ pub fn bake(
         component_nodes: model.table.in_component.iter().filter(|&&c| c).count(),
         reachable_frames: model.table.reachable_frames,
         sigma: model.params.sigma,
+        extinction,
+        extinction_auto: opts.extinction.is_none(),
         warnings,
     })
 }

@@ -29,7 +29,11 @@ pub fn options_record(opts: &BakeOptions) -> Vec<BakeOption> {
         ),
         ("clamp", opts.clamp.to_string()),
         ("codec", opts.codec.name()),
-        ("extinction", opts.extinction.to_string()),
+        (
+            "extinction",
+            opts.extinction
+                .map_or_else(|| "auto".to_string(), |k| k.to_string()),
+        ),
         ("grid", opts.grid.clone()),
         ("interval", t.interval.to_string()),
         ("level", opts.level.to_string()),
@@ -90,7 +94,7 @@ mod tests {
             ("chunk_slices", Box::new(|o| o.chunk_slices = Some(4))),
             ("clamp", Box::new(|o| o.clamp = true)),
             ("codec", Box::new(|o| o.codec = Codec::Raw)),
-            ("extinction", Box::new(|o| o.extinction = 2.0)),
+            ("extinction", Box::new(|o| o.extinction = Some(2.0))),
             ("grid", Box::new(|o| o.grid = "smoke".into())),
             ("interval", Box::new(|o| o.transition.interval = 3)),
             ("level", Box::new(|o| o.level = 19)),

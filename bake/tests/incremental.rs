@@ -74,10 +74,10 @@ fn up_to_date_exactly_when_inputs_options_and_package_agree() {
 
     // Options: each difference is named.
     let mut o = opts.clone();
-    o.extinction = 2.0;
+    o.extinction = Some(2.0);
     assert_eq!(
         stale(check(&out, &inputs, &o)),
-        "option extinction was 0.5, is now 2"
+        "option extinction was auto, is now 2"
     );
     // A rewrite with the same bytes is no change; other bytes are.
     std::fs::write(&inputs[3], raw_frame(3, 1.0)).unwrap();

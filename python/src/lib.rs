@@ -85,7 +85,7 @@ fn bake(
         opts.sun = s;
     }
     if let Some(k) = extinction {
-        opts.extinction = k;
+        opts.extinction = Some(k);
     }
     if let Some(m) = interval {
         opts.transition.interval = m;
