@@ -37,7 +37,7 @@
 
 // Version of this ABI. Grows (1 → 2 → ...) when functions or struct fields are appended;
 // nothing is ever removed or reordered. Compare `cl_abi_version()` with the header's value.
-#define CL_ABI_VERSION 1
+#define CL_ABI_VERSION 2
 
 // `ReadMode` of `cl_package_open_with` and `cl_player_options.read_mode`: memory-map the file
 // (the default): planes of raw packages are handed out zero-copy from the map.
@@ -85,6 +85,10 @@
 
 // Crossfade attenuation exactly, L_a^w · L_b^(1-w) (eq. 5).
 #define CL_BLEND_EXACT 1
+
+// Kind code of the skylight channel (sky visibility S, issue 14) in `cl_player_channel*`: the
+// package's channel kind code (FORMAT.md).
+#define CL_CHANNEL_SKYLIGHT 128
 
 // An open, validated package (opaque).
 //
@@ -185,6 +189,17 @@ typedef struct cl_frame {
   float attenuation_scale;
 } cl_frame;
 
+// A quantized plane of an extra channel (`cl_player_channel`): valid until the next call on
+// the player.
+typedef struct cl_plane {
+  // dims[0]*dims[1]*dims[2] values, z-major, x fastest.
+  const void *data;
+  // 8 or 16 (16-bit planes are little-endian uint16).
+  uint32_t bits;
+  // value = stored * scale.
+  float scale;
+} cl_plane;
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -244,7 +259,8 @@ void cl_package_dims(const struct cl_package *pkg, uint32_t *dims);
 int cl_package_get_info(const struct cl_package *pkg,
                         struct cl_package_info *info);
 
-// Decode source frame `frame`, channel `channel` (0 density, 1 attenuation) as stored
+// Decode source frame `frame`, channel `channel` (0 density, 1 attenuation, 2 skylight where
+// the package has it) as stored
 // (quantized, `bits` per value, z-major, x fastest) into `out`, which holds `bytes` bytes:
 // exactly dims[0]*dims[1]*dims[2]*bits/8, else `CL_ERR_SIZE`. For crossfading on the GPU:
 // upload sources `a` and `b` of each `cl_frame` and blend with its `w` in the shader. Checks
@@ -299,6 +315,23 @@ int cl_player_next(struct cl_player *player, struct cl_frame *out);
 // `player` is NULL or a live handle; `density` and `attenuation` are NULL or hold `voxels`
 // writable floats each, not overlapping.
 int cl_player_next_f32(struct cl_player *player, float *density, float *attenuation, size_t voxels);
+
+// The plane of channel `kind` (`CL_CHANNEL_SKYLIGHT`) of the frame the last successful
+// `cl_player_next` / `cl_player_next_f32` produced, quantized, into `*out` (valid until the
+// next call on this player). In a crossfade it is the linear blend w·S_a + (1-w)·S_b (eq. 6).
+// `CL_ERR_ARGUMENT` if the package has no such channel (baked without `--skylight N`), `kind`
+// is not one of these codes, or no frame has been produced yet.
+//
+// # Safety
+// `player` is NULL or a live handle; `out` is NULL or writable.
+int cl_player_channel(const struct cl_player *player, uint32_t kind, struct cl_plane *out);
+
+// Like `cl_player_channel`, dequantized (value = stored * scale) into `out`, `voxels` floats
+// (dims[0]*dims[1]*dims[2]), else `CL_ERR_SIZE`.
+//
+// # Safety
+// `player` is NULL or a live handle; `out` is NULL or holds `voxels` writable floats.
+int cl_player_channel_f32(const struct cl_player *player, uint32_t kind, float *out, size_t voxels);
 
 // Release a player (and its threads). NULL is a no-op. Frames it returned become invalid.
 //

@@ -27,7 +27,7 @@ pub use player::*;
 
 /// Version of this ABI. Grows (1 → 2 → ...) when functions or struct fields are appended;
 /// nothing is ever removed or reordered. Compare `cl_abi_version()` with the header's value.
-pub const CL_ABI_VERSION: u32 = 1;
+pub const CL_ABI_VERSION: u32 = 2;
 
 /// `ReadMode` of `cl_package_open_with` and `cl_player_options.read_mode`: memory-map the file
 /// (the default): planes of raw packages are handed out zero-copy from the map.

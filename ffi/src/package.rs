@@ -219,7 +219,8 @@ fn describe(p: &Package) -> cl_package_info {
     }
 }
 
-/// Decode source frame `frame`, channel `channel` (0 density, 1 attenuation) as stored
+/// Decode source frame `frame`, channel `channel` (0 density, 1 attenuation, 2 skylight where
+/// the package has it) as stored
 /// (quantized, `bits` per value, z-major, x fastest) into `out`, which holds `bytes` bytes:
 /// exactly dims[0]*dims[1]*dims[2]*bits/8, else `CL_ERR_SIZE`. For crossfading on the GPU:
 /// upload sources `a` and `b` of each `cl_frame` and blend with its `w` in the shader. Checks
@@ -243,12 +244,13 @@ pub unsafe extern "C" fn cl_package_source_plane(
             return Err(Failure::null(CALL, "out"));
         }
         let path = p.path().display();
-        if frame as usize >= p.frames() || channel > 1 {
+        let channels = p.meta().channels.len();
+        if frame as usize >= p.frames() || channel as usize >= channels {
             return Err(Failure::new(
                 CL_ERR_ARGUMENT,
                 format!(
                     "{path}: {CALL}: frame {frame} channel {channel} does not exist (frames \
-                     0..{}, channels 0..2)",
+                     0..{}, channels 0..{channels})",
                     p.frames()
                 ),
             ));

@@ -3,6 +3,7 @@
 use std::ffi::{c_int, c_void};
 use std::ptr;
 
+use cloudloop_format::ChannelInfo;
 use cloudloop_player::{BlendMode, Player, PlayerOptions, ReadMode};
 
 use crate::error::{guard, Failure, CL_ERR_ARGUMENT, CL_ERR_INVALID_PACKAGE, CL_ERR_SIZE};
@@ -22,6 +23,26 @@ pub const CL_BLEND_EXACT: u32 = 1;
 pub struct cl_player {
     player: Player,
     voxels: usize,
+    /// The skylight plane of the last frame produced (pointer into the player's buffers or the
+    /// map, valid until the next call on the player), for `cl_player_channel*`.
+    sky: Option<(*const u8, usize, ChannelInfo)>,
+}
+
+/// Kind code of the skylight channel (sky visibility S, issue 14) in `cl_player_channel*`: the
+/// package's channel kind code (FORMAT.md).
+pub const CL_CHANNEL_SKYLIGHT: u32 = 128;
+
+/// A quantized plane of an extra channel (`cl_player_channel`): valid until the next call on
+/// the player.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct cl_plane {
+    /// dims[0]*dims[1]*dims[2] values, z-major, x fastest.
+    pub data: *const c_void,
+    /// 8 or 16 (16-bit planes are little-endian uint16).
+    pub bits: u32,
+    /// value = stored * scale.
+    pub scale: f32,
 }
 
 /// How `cl_player_new_with` plays. Fill it with `cl_player_options_default` (which sets
@@ -201,7 +222,11 @@ unsafe fn new_with(
             Some(m) => Player::from_package(open(pkg.path(), m)?, popts)?,
         };
         let voxels = player.dims().iter().product();
-        *out = Box::into_raw(Box::new(cl_player { player, voxels }));
+        *out = Box::into_raw(Box::new(cl_player {
+            player,
+            voxels,
+            sky: None,
+        }));
         Ok(())
     })
 }
@@ -234,7 +259,12 @@ pub unsafe extern "C" fn cl_player_next(player: *mut cl_player, out: *mut cl_fra
                 ),
             ));
         }
+        p.sky = None;
         let f = p.player.next_frame()?;
+        let sky = f
+            .skylight
+            .zip(f.skylight_channel)
+            .map(|(b, c)| (b.as_ptr(), b.len(), c));
         *out = cl_frame {
             index: f.spec.frame,
             a: f.spec.a,
@@ -247,6 +277,7 @@ pub unsafe extern "C" fn cl_player_next(player: *mut cl_player, out: *mut cl_fra
             density_scale: dc.scale,
             attenuation_scale: ac.scale,
         };
+        p.sky = sky;
         Ok(())
     })
 }
@@ -290,10 +321,113 @@ pub unsafe extern "C" fn cl_player_next_f32(
         let d = unsafe { std::slice::from_raw_parts_mut(density, voxels) };
         // SAFETY: as above.
         let a = unsafe { std::slice::from_raw_parts_mut(attenuation, voxels) };
+        p.sky = None;
         let f = p.player.next_frame()?;
         f.density_f32(d)?;
         f.attenuation_f32(a)?;
+        p.sky = f
+            .skylight
+            .zip(f.skylight_channel)
+            .map(|(b, c)| (b.as_ptr(), b.len(), c));
         Ok(())
+    })
+}
+
+/// The plane of channel `kind` (`CL_CHANNEL_SKYLIGHT`) of the frame the last successful
+/// `cl_player_next` / `cl_player_next_f32` produced, quantized, into `*out` (valid until the
+/// next call on this player). In a crossfade it is the linear blend w·S_a + (1-w)·S_b (eq. 6).
+/// `CL_ERR_ARGUMENT` if the package has no such channel (baked without `--skylight N`), `kind`
+/// is not one of these codes, or no frame has been produced yet.
+///
+/// # Safety
+/// `player` is NULL or a live handle; `out` is NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn cl_player_channel(
+    player: *const cl_player,
+    kind: u32,
+    out: *mut cl_plane,
+) -> c_int {
+    const CALL: &str = "cl_player_channel";
+    guard(CALL, || {
+        // SAFETY: the caller's contract.
+        let p = unsafe { deref(player, CALL, "player") }?;
+        // SAFETY: the caller's contract.
+        let out = unsafe { deref_mut(out, CALL, "out") }?;
+        let (data, _, info) = last_plane(p, kind, CALL)?;
+        *out = cl_plane {
+            data: data.cast(),
+            bits: info.bits.into(),
+            scale: info.scale,
+        };
+        Ok(())
+    })
+}
+
+/// Like `cl_player_channel`, dequantized (value = stored * scale) into `out`, `voxels` floats
+/// (dims[0]*dims[1]*dims[2]), else `CL_ERR_SIZE`.
+///
+/// # Safety
+/// `player` is NULL or a live handle; `out` is NULL or holds `voxels` writable floats.
+#[no_mangle]
+pub unsafe extern "C" fn cl_player_channel_f32(
+    player: *const cl_player,
+    kind: u32,
+    out: *mut f32,
+    voxels: usize,
+) -> c_int {
+    const CALL: &str = "cl_player_channel_f32";
+    guard(CALL, || {
+        // SAFETY: the caller's contract.
+        let p = unsafe { deref(player, CALL, "player") }?;
+        if out.is_null() {
+            return Err(Failure::null(CALL, "out"));
+        }
+        let (data, len, info) = last_plane(p, kind, CALL)?;
+        if voxels != p.voxels {
+            return Err(Failure::new(
+                CL_ERR_SIZE,
+                format!(
+                    "{}: {CALL}: a buffer of {voxels} floats, the frame has {} voxels",
+                    p.player.package().path().display(),
+                    p.voxels
+                ),
+            ));
+        }
+        // SAFETY: `data` points to the `len` bytes of the last frame's plane, alive until the
+        // next call on this player (which cannot run: we hold its only reference here).
+        let bytes = unsafe { std::slice::from_raw_parts(data, len) };
+        // SAFETY: non-NULL and `voxels` writable floats (caller's contract).
+        let dst = unsafe { std::slice::from_raw_parts_mut(out, voxels) };
+        cloudloop_player::blend::dequantize(&info, bytes, dst);
+        Ok(())
+    })
+}
+
+fn last_plane(
+    p: &cl_player,
+    kind: u32,
+    call: &str,
+) -> Result<(*const u8, usize, ChannelInfo), Failure> {
+    let path = p.player.package().path().display();
+    if kind != CL_CHANNEL_SKYLIGHT {
+        return Err(Failure::new(
+            CL_ERR_ARGUMENT,
+            format!("{path}: {call}: unknown channel kind {kind} (CL_CHANNEL_SKYLIGHT is 128)"),
+        ));
+    }
+    if p.player.skylight_channel().is_none() {
+        return Err(Failure::new(
+            CL_ERR_ARGUMENT,
+            format!(
+                "{path}: {call}: the package has no skylight channel (bake it with --skylight N)"
+            ),
+        ));
+    }
+    p.sky.ok_or_else(|| {
+        Failure::new(
+            CL_ERR_ARGUMENT,
+            format!("{path}: {call}: no frame produced yet (call cl_player_next first)"),
+        )
     })
 }
 

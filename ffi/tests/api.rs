@@ -337,3 +337,92 @@ fn source_planes_are_the_stored_frames() {
         cl_package_close(pkg);
     }
 }
+
+/// Issue 14: the skylight plane of each frame through `cl_player_channel` (quantized, valid until
+/// the next call) and `cl_player_channel_f32`, equal to the Rust player's; refused, naming the
+/// file, for a package without the channel, before the first frame, and for unknown kinds.
+#[test]
+fn the_skylight_channel_is_reached_by_kind() {
+    let sky = &common::packages().skylight;
+    let pkg = open(sky);
+    let mut reference = Player::open_with(
+        sky,
+        PlayerOptions {
+            seed: 5,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    // SAFETY (whole test): every pointer is NULL or valid, buffers sized as passed.
+    unsafe {
+        let mut player = ptr::null_mut();
+        assert_eq!(cl_player_new(pkg, 5, &mut player), CL_OK);
+        let mut plane = std::mem::zeroed::<cl_plane>();
+        assert_eq!(
+            cl_player_channel(player, CL_CHANNEL_SKYLIGHT, &mut plane),
+            CL_ERR_ARGUMENT
+        );
+        assert!(last().contains("no frame produced yet"), "{}", last());
+        let voxels = reference.dims().iter().product::<usize>();
+        let mut f = std::mem::zeroed::<cl_frame>();
+        let mut values = vec![0f32; voxels];
+        let mut want = vec![0f32; voxels];
+        let mut fades = 0;
+        for _ in 0..400 {
+            assert_eq!(cl_player_next(player, &mut f), CL_OK, "{}", last());
+            let r = reference.next_frame().unwrap();
+            fades += r.spec.is_crossfade() as usize;
+            assert_eq!(
+                cl_player_channel(player, CL_CHANNEL_SKYLIGHT, &mut plane),
+                CL_OK,
+                "{}",
+                last()
+            );
+            assert_eq!((plane.bits, plane.scale), (8, 1.0 / 255.0));
+            let got = std::slice::from_raw_parts(plane.data.cast::<u8>(), voxels);
+            assert_eq!(Some(got), r.skylight);
+            assert_eq!(
+                cl_player_channel_f32(player, CL_CHANNEL_SKYLIGHT, values.as_mut_ptr(), voxels),
+                CL_OK
+            );
+            assert!(r.skylight_f32(&mut want).unwrap());
+            assert_eq!(values, want);
+        }
+        assert!(fades > 0);
+        assert_eq!(
+            cl_player_channel_f32(player, CL_CHANNEL_SKYLIGHT, values.as_mut_ptr(), voxels - 1),
+            CL_ERR_SIZE
+        );
+        assert_eq!(cl_player_channel(player, 7, &mut plane), CL_ERR_ARGUMENT);
+        assert!(last().contains("unknown channel kind 7"), "{}", last());
+        assert_eq!(
+            cl_player_channel(player, CL_CHANNEL_SKYLIGHT, ptr::null_mut()),
+            CL_ERR_NULL
+        );
+        // The stored source plane, channel 2.
+        let mut buf = vec![0u8; voxels];
+        assert_eq!(
+            cl_package_source_plane(pkg, 3, 2, buf.as_mut_ptr(), voxels),
+            CL_OK,
+            "{}",
+            last()
+        );
+        cl_player_free(player);
+        cl_package_close(pkg);
+        // Without the channel.
+        let plain = open(&common::packages().zstd);
+        assert_eq!(cl_player_new(plain, 5, &mut player), CL_OK);
+        assert_eq!(cl_player_next(player, &mut f), CL_OK);
+        assert_eq!(
+            cl_player_channel(player, CL_CHANNEL_SKYLIGHT, &mut plane),
+            CL_ERR_ARGUMENT
+        );
+        let e = last();
+        assert!(
+            e.contains("zstd.cloudloop") && e.contains("no skylight channel"),
+            "{e}"
+        );
+        cl_player_free(player);
+        cl_package_close(plain);
+    }
+}

@@ -15,6 +15,9 @@ pub struct Packages {
     pub raw: PathBuf,
     /// zstd, 16 bits.
     pub bits16: PathBuf,
+    /// raw chunks, 8 bits, with a skylight channel (`--skylight 4`).
+    #[allow(dead_code)] // read by the api tests, not by the C example's
+    pub skylight: PathBuf,
 }
 
 pub fn sample() -> PathBuf {
@@ -26,20 +29,23 @@ pub fn packages() -> &'static Packages {
     P.get_or_init(|| {
         let dir = tempfile::tempdir().expect("temp dir");
         let inputs = expand_inputs(&[sample().display().to_string()]).expect("sample inputs");
-        let make = |name: &str, codec: Codec, bits: u8| {
+        let make_sky = |name: &str, codec: Codec, bits: u8, skylight: usize| {
             let out = dir.path().join(name);
             let opts = BakeOptions {
                 codec,
                 bits,
+                skylight,
                 ..BakeOptions::default()
             };
             bake(&inputs, &out, &opts, &Silent).expect("bake the sample");
             out
         };
+        let make = |name: &str, codec: Codec, bits: u8| make_sky(name, codec, bits, 0);
         Packages {
             zstd: make("zstd.cloudloop", Codec::Zstd, 8),
             raw: make("raw.cloudloop", Codec::Raw, 8),
             bits16: make("bits16.cloudloop", Codec::Zstd, 16),
+            skylight: make_sky("skylight.cloudloop", Codec::Raw, 8, 4),
             _dir: dir,
         }
     })
