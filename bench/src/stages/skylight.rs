@@ -7,8 +7,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use cloudloop_bake::extinction::auto_extinction;
 use cloudloop_bake::ingest::{expand_inputs, load_sequence, IngestOptions};
-use cloudloop_bake::pipeline::{DEFAULT_EXTINCTION, DEFAULT_SKYLIGHT};
+use cloudloop_bake::pipeline::{normalise_sun, DEFAULT_SKYLIGHT, DEFAULT_SUN};
 use cloudloop_bake::skylight::{sky_directions, sky_visibility, SkyScratch};
 use cloudloop_format::Package;
 use cloudloop_player::Schedule;
@@ -50,11 +51,11 @@ impl Ctx {
             .with_context(|| format!("loading {}", dir.display()))?;
         let dims = seq.dims;
         let n = seq.frames.len();
-        let k = DEFAULT_EXTINCTION;
+        let k = sample_extinction(&seq.frames, dims)?;
         r.row(
             &name,
             format!(
-                "{n} frames x {}x{}x{}, K = {k} (the default), error over frames 0, n/2, n-1",
+                "{n} frames x {}x{}x{}, K = {k} (--extinction auto), error over frames 0, n/2, n-1",
                 dims[0], dims[1], dims[2]
             ),
         );
@@ -134,7 +135,7 @@ impl Ctx {
         let pkg = Package::open(out)?;
         let mut sched = Schedule::for_package(&pkg, 7, 0)?;
         let dirs = sky_directions(nd);
-        let k = DEFAULT_EXTINCTION;
+        let k = sample_extinction(frames, dims)?;
         let voxels = frames[0].len();
         let mut scratch = SkyScratch::new();
         let (mut sa, mut sb, mut sm, mut blended) = (
@@ -178,4 +179,9 @@ impl Ctx {
         );
         Ok(())
     }
+}
+
+/// The K a default bake of these frames uses (`--extinction auto`, the default sun).
+fn sample_extinction(frames: &[Vec<f32>], dims: [usize; 3]) -> anyhow::Result<f32> {
+    Ok(auto_extinction(frames, dims, normalise_sun(DEFAULT_SUN)?))
 }
