@@ -27,6 +27,7 @@ def bake(
     codec: Optional[Literal["zstd", "raw"]] = None,
     bits: Optional[Literal[8, 16]] = None,
     grid: Optional[str] = None,
+    skylight: Optional[int] = None,
 ) -> Dict[str, Any]:
     """Bake frames (files, folders, glob patterns) into `out`; returns the `--json` summary."""
 
@@ -88,5 +89,12 @@ class Frame:
         """Read-only, zero-copy (nz, ny, nx) view; valid as long as the array lives."""
     @property
     def raw_attenuation(self) -> Union[npt.NDArray[np.uint8], npt.NDArray[np.uint16]]: ...
+    @property
+    def skylight(self) -> Optional[npt.NDArray[np.float32]]:
+        """Sky visibility S (packages baked with skylight=N), else None."""
+    @property
+    def raw_skylight(
+        self,
+    ) -> Optional[Union[npt.NDArray[np.uint8], npt.NDArray[np.uint16]]]: ...
     @property
     def scales(self) -> Tuple[float, float]: ...

@@ -37,7 +37,7 @@ pub(crate) fn json_to_py<T: serde::Serialize>(py: Python<'_>, value: &T) -> PyRe
 /// defaults for every option left at None. Returns the bake's `--json` summary as a dict.
 #[pyfunction]
 #[pyo3(signature = (inputs, out, *, sun=None, extinction=None, interval=None, sigma=None,
-                    codec=None, bits=None, grid=None))]
+                    codec=None, bits=None, grid=None, skylight=None))]
 #[allow(clippy::too_many_arguments)]
 fn bake(
     py: Python<'_>,
@@ -50,6 +50,7 @@ fn bake(
     codec: Option<&str>,
     bits: Option<u8>,
     grid: Option<String>,
+    skylight: Option<usize>,
 ) -> PyResult<Py<PyAny>> {
     let given: Vec<PathBuf> = match inputs.extract::<PathBuf>() {
         Ok(p) if !inputs.is_instance_of::<PyList>() => vec![p],
@@ -95,6 +96,9 @@ fn bake(
     }
     if let Some(b) = bits {
         opts.bits = b;
+    }
+    if let Some(n) = skylight {
+        opts.skylight = n;
     }
     opts.codec = match codec {
         None | Some("zstd") => Codec::Zstd,

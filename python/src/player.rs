@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 
-use cloudloop_format::{ChannelInfo, Package};
+use cloudloop_format::{ChannelInfo, ChannelKind, Package};
 use cloudloop_player::{blend, FrameSpec, Player as RustPlayer};
 
 use crate::arrays::plane_view;
@@ -75,8 +75,11 @@ enum Plane {
 pub(crate) struct Frame {
     spec: FrameSpec,
     pkg: Arc<Package>,
-    planes: [Plane; 2],
-    channels: [ChannelInfo; 2],
+    /// Density, attenuation, skylight (slot 2 only when `sky` is set).
+    planes: [Plane; 3],
+    channels: [ChannelInfo; 3],
+    /// The package channel index of the skylight plane, when the package has one.
+    sky: Option<usize>,
     dims: [usize; 3],
     spare: Arc<Spare>,
 }
@@ -95,9 +98,10 @@ impl Drop for Frame {
 
 impl Frame {
     fn bytes(&self, py: Python<'_>, c: usize) -> PyResult<&[u8]> {
+        let channel = if c == 2 { self.sky.unwrap_or(2) } else { c };
         match &self.planes[c] {
             Plane::Owned(b) => Ok(b),
-            Plane::Map(f) => self.pkg.plane_bytes(*f, c).ok_or_else(|| {
+            Plane::Map(f) => self.pkg.plane_bytes(*f, channel).ok_or_else(|| {
                 error(
                     py,
                     format!("{}: frame {f} is not stored raw", self.pkg.path().display()),
@@ -150,7 +154,9 @@ impl Frame {
     /// Whether the raw arrays are zero-copy views of the package's memory map.
     #[getter]
     fn mapped(&self) -> bool {
-        matches!(self.planes[0], Plane::Map(_)) && matches!(self.planes[1], Plane::Map(_))
+        matches!(self.planes[0], Plane::Map(_))
+            && matches!(self.planes[1], Plane::Map(_))
+            && (self.sky.is_none() || matches!(self.planes[2], Plane::Map(_)))
     }
     /// Dequantized density, float32 (nz, ny, nx) (a new array per access).
     #[getter]
@@ -161,6 +167,18 @@ impl Frame {
     #[getter]
     fn attenuation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         self.dequantized(py, 1)
+    }
+    /// Dequantized sky visibility S (issue 14), float32 (nz, ny, nx), linearly blended in
+    /// crossfades; None for a package without a skylight channel.
+    #[getter]
+    fn skylight<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.sky.map(|_| self.dequantized(py, 2)).transpose()
+    }
+    /// Quantized sky visibility as stored, read-only uint8 or uint16 (nz, ny, nx); None
+    /// without a skylight channel.
+    #[getter]
+    fn raw_skylight<'py>(slf: &Bound<'py, Self>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        slf.get().sky.map(|_| Frame::raw(slf, 2)).transpose()
     }
     /// Quantized density as stored, read-only uint8 or uint16 (nz, ny, nx), value = q * scale.
     #[getter]
@@ -221,11 +239,21 @@ impl Player {
                     Plane::Owned(spare.copy_of(bytes))
                 }
             };
-            let planes = [plane(0, f.density), plane(1, f.attenuation)];
+            let sky = pkg.meta().channel_index(ChannelKind::Skylight);
+            let third = match (sky, f.skylight) {
+                (Some(c), Some(bytes)) => plane(c, bytes),
+                _ => Plane::Map(0),
+            };
+            let planes = [plane(0, f.density), plane(1, f.attenuation), third];
             Ok::<_, cloudloop_player::PlayerError>(Frame {
                 spec: f.spec,
                 planes,
-                channels: [f.density_channel, f.attenuation_channel],
+                sky,
+                channels: [
+                    f.density_channel,
+                    f.attenuation_channel,
+                    f.skylight_channel.unwrap_or(f.attenuation_channel),
+                ],
                 dims: f.dims,
                 pkg,
                 spare: spare.clone(),

@@ -54,6 +54,7 @@ def packages(tmp_path_factory):
         "zstd": {},
         "raw": {"codec": "raw"},
         "bits16": {"bits": 16, "codec": "raw"},
+        "sky": {"codec": "raw", "skylight": 4},
     }.items():
         out = d / f"{name}.cloudloop"
         made[name] = (out, cloudloop.bake(str(SAMPLE), out, extinction=1.5, **opts))
@@ -165,7 +166,7 @@ def test_verify(packages):
 # -------------------------------------------------------------------------------- player
 
 
-@pytest.mark.parametrize("name", ["zstd", "raw", "bits16"])
+@pytest.mark.parametrize("name", ["zstd", "raw", "bits16", "sky"])
 def test_player_frames_equal_cloudloop_play_stream(packages, stream_dir, name):
     pkg = cloudloop.open(packages[name][0])
     d = stream_dir[name]
@@ -183,6 +184,14 @@ def test_player_frames_equal_cloudloop_play_stream(packages, stream_dir, name):
         np.testing.assert_array_equal(
             frame.raw_attenuation * np.float32(as_), frame.attenuation
         )
+        sky = d / f"skylight_{l:06}.npy"
+        if name == "sky":
+            np.testing.assert_array_equal(frame.skylight, np.load(sky))
+            assert frame.raw_skylight.dtype == np.uint8
+            assert frame.skylight.min() < 0.5 and frame.skylight.max() == 1.0
+        else:
+            assert frame.skylight is None and frame.raw_skylight is None
+            assert not sky.exists()
     assert len(trace) == FRAMES and crossfades > 0
 
 
