@@ -112,10 +112,12 @@ const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
     ),
     (
         "ffi/src/player.rs",
-        20,
+        27,
         "the C ABI: `unsafe extern \"C\"` cl_player_* entry points taking raw pointers, their \
-         NULL-checked dereferences, the caller's float buffers of cl_player_next_f32 as \
-         slices, and Box::from_raw of a handle in cl_player_free",
+         NULL-checked dereferences, the caller's float buffers of cl_player_next_f32 and \
+         cl_player_channel_f32 as slices, the last frame's skylight plane (kept as a pointer \
+         into the player's buffers until its next call) as a slice, and Box::from_raw of a \
+         handle in cl_player_free",
     ),
     (
         "python/src/arrays.rs",
