@@ -87,6 +87,8 @@ mod tests {
         assert_eq!(get(&r, "raw.dims"), "none");
         assert_eq!(get(&r, "chunk_slices"), "auto");
         assert_eq!(get(&r, "source_hash"), "xxh3-64");
+        assert_eq!(get(&r, "extinction"), "auto");
+        assert_eq!(get(&r, "skylight"), "0");
         type Edit = Box<dyn Fn(&mut BakeOptions)>;
         let edits: Vec<(&str, Edit)> = vec![
             ("alpha", Box::new(|o| o.transition.alpha = 0.5)),
@@ -109,6 +111,7 @@ mod tests {
                 }),
             ),
             ("sigma", Box::new(|o| o.transition.sigma_factor = 0.3)),
+            ("skylight", Box::new(|o| o.skylight = 16)),
             ("sun", Box::new(|o| o.sun = [0.0, 0.0, 1.0])),
         ];
         for (key, edit) in edits {
