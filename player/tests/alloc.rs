@@ -109,6 +109,35 @@ fn steady_state_allocates_nothing() {
             }
         }
     }
+    // A package with a skylight channel (three planes per frame) allocates nothing either.
+    let sky = dir.path().join("sky.cloudloop");
+    let o = Opts {
+        dims: [32, 16, 8],
+        ..Opts::default()
+    };
+    let info = cloudloop_format::ChannelInfo {
+        kind: cloudloop_format::ChannelKind::Skylight,
+        bits: 8,
+        scale: 1.0 / 255.0,
+    };
+    common::write_channels(
+        &sky,
+        &o,
+        common::table(o.frames, o.interval, o.lo, o.hi, o.seed),
+        Some(info),
+    );
+    for threads in [1, 2] {
+        let opts = PlayerOptions {
+            seed: 4,
+            threads,
+            ..PlayerOptions::default()
+        };
+        let mut p = Player::open_with(&sky, opts).unwrap();
+        assert!(p.next_frame().unwrap().has_skylight());
+        let (n, fades) = measure(&mut p);
+        assert!(fades > 50, "skylight: only {fades} crossfades measured");
+        assert_eq!(n, 0, "skylight, threads {threads}: {n} allocations");
+    }
     // A seamless loop played forever (a scripted schedule) allocates nothing either.
     let path = dir.path().join("8Zstd.cloudloop");
     let pkg = std::sync::Arc::new(cloudloop_format::Package::open(&path).unwrap());
