@@ -51,7 +51,7 @@ class Package:
         """As `cloudloop-play export --transitions`: frames, interval, reachable_frames,
         in_component, rows [{targets, probs}]."""
     def frame(
-        self, i: int, channel: Literal["density", "attenuation"] = "density"
+        self, i: int, channel: Literal["density", "attenuation", "skylight"] = "density"
     ) -> npt.NDArray[np.float32]:
         """Source frame i dequantized, shape (nz, ny, nx)."""
     def verify(self) -> Dict[str, int]:

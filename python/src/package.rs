@@ -24,14 +24,26 @@ impl Package {
     }
 }
 
-/// Channel index of "density" or "attenuation".
-pub(crate) fn channel_index(py: Python<'_>, name: &str) -> PyResult<usize> {
+/// Channel index of "density", "attenuation" or "skylight" in `pkg`.
+pub(crate) fn channel_index(py: Python<'_>, pkg: &Pkg, name: &str) -> PyResult<usize> {
     match name {
         "density" => Ok(0),
         "attenuation" => Ok(1),
+        "skylight" => pkg
+            .meta()
+            .channel_index(cloudloop_format::ChannelKind::Skylight)
+            .ok_or_else(|| {
+                error(
+                    py,
+                    format!(
+                        "{}: the package has no skylight channel (bake it with skylight=N)",
+                        pkg.path().display()
+                    ),
+                )
+            }),
         other => Err(error(
             py,
-            format!("channel {other:?} is not \"density\" or \"attenuation\""),
+            format!("channel {other:?} is not \"density\", \"attenuation\" or \"skylight\""),
         )),
     }
 }
@@ -78,7 +90,7 @@ impl Package {
     /// Source frame `i` of `channel` dequantized, float32 (nz, ny, nx).
     #[pyo3(signature = (i, channel="density"))]
     fn frame<'py>(&self, py: Python<'py>, i: usize, channel: &str) -> PyResult<Bound<'py, PyAny>> {
-        let c = channel_index(py, channel)?;
+        let c = channel_index(py, &self.pkg, channel)?;
         let n = self.pkg.frames();
         if i >= n {
             return Err(error(

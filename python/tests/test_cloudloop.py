@@ -187,11 +187,15 @@ def test_player_frames_equal_cloudloop_play_stream(packages, stream_dir, name):
         sky = d / f"skylight_{l:06}.npy"
         if name == "sky":
             np.testing.assert_array_equal(frame.skylight, np.load(sky))
+            if frame.b is None:
+                np.testing.assert_array_equal(frame.skylight, pkg.frame(frame.a, "skylight"))
             assert frame.raw_skylight.dtype == np.uint8
             assert frame.skylight.min() < 0.5 and frame.skylight.max() == 1.0
         else:
             assert frame.skylight is None and frame.raw_skylight is None
             assert not sky.exists()
+            with pytest.raises(cloudloop.Error, match="no skylight channel"):
+                pkg.frame(0, "skylight")
     assert len(trace) == FRAMES and crossfades > 0
 
 
