@@ -7,8 +7,9 @@
  *
  * Each line: the frame's index, sources a and b (-1: not blended), weight w, and the FNV-1a
  * 64-bit hash of its quantized density and attenuation planes (cl_player_next), or with --f32
- * the sums of the dequantized planes (cl_player_next_f32). Exit 1 with cl_last_error() on
- * failure. ffi/tests/c_example.rs builds and runs it, also under AddressSanitizer.
+ * the sums of the dequantized planes (cl_player_next_f32); for packages with a skylight
+ * channel also the sky visibility plane's (cl_player_channel / cl_player_channel_f32, ABI 2).
+ * Exit 1 with cl_last_error() on failure. ffi/tests/c_example.rs builds and runs it, also under AddressSanitizer.
  */
 #include <inttypes.h>
 #include <stdio.h>
@@ -68,14 +69,16 @@ int main(int argc, char **argv) {
     if (rc != CL_OK) return fail("cannot play");
 
     size_t voxels = (size_t)info.dims[0] * info.dims[1] * info.dims[2];
-    float *density = NULL, *attenuation = NULL;
+    float *density = NULL, *attenuation = NULL, *sky = NULL;
     if (use_f32) {
         density = malloc(voxels * sizeof *density);
         attenuation = malloc(voxels * sizeof *attenuation);
-        if (!density || !attenuation) {
+        sky = malloc(voxels * sizeof *sky);
+        if (!density || !attenuation || !sky) {
             fprintf(stderr, "play: out of memory\n");
             free(density);
             free(attenuation);
+            free(sky);
             cl_player_free(player);
             return 1;
         }
@@ -87,8 +90,12 @@ int main(int argc, char **argv) {
                 status = fail("frame");
                 break;
             }
-            printf("frame %llu density_sum %.9e attenuation_sum %.9e\n", l, sum(density, voxels),
+            printf("frame %llu density_sum %.9e attenuation_sum %.9e", l, sum(density, voxels),
                    sum(attenuation, voxels));
+            /* Packages baked with --skylight N: the sky visibility plane (ABI 2). */
+            if (cl_player_channel_f32(player, CL_CHANNEL_SKYLIGHT, sky, voxels) == CL_OK)
+                printf(" skylight_sum %.9e", sum(sky, voxels));
+            printf("\n");
         } else {
             cl_frame f;
             if (cl_player_next(player, &f) != CL_OK) {
@@ -98,13 +105,18 @@ int main(int argc, char **argv) {
             size_t bytes = voxels * (f.bits / 8);
             uint64_t basis = 0xcbf29ce484222325ULL;
             printf("frame %" PRIu64 " a %" PRIu32 " b %" PRId32 " w %.6f density %016" PRIx64
-                   " attenuation %016" PRIx64 "\n",
+                   " attenuation %016" PRIx64,
                    f.index, f.a, f.b, (double)f.w, fnv1a(basis, f.density, bytes),
                    fnv1a(basis, f.attenuation, bytes));
+            cl_plane s;
+            if (cl_player_channel(player, CL_CHANNEL_SKYLIGHT, &s) == CL_OK)
+                printf(" skylight %016" PRIx64, fnv1a(basis, s.data, voxels * (s.bits / 8)));
+            printf("\n");
         }
     }
     free(density);
     free(attenuation);
+    free(sky);
     cl_player_free(player);
     return status;
 }

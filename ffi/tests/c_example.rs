@@ -39,6 +39,7 @@ fn expected(pkg: &Path, f32_mode: bool) -> String {
     );
     let mut d = vec![0f32; p.package().voxels()];
     let mut a = d.clone();
+    let mut sky = d.clone();
     let mut crossfades = 0;
     for l in 0..FRAMES {
         let f = p.next_frame().expect("frame");
@@ -48,15 +49,19 @@ fn expected(pkg: &Path, f32_mode: bool) -> String {
             f.attenuation_f32(&mut a).unwrap();
             let sum = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>();
             // C's %.9e and Rust's {:.9e} differ only in the exponent's form: normalise below.
-            writeln!(
+            write!(
                 s,
                 "frame {l} density_sum {:.9e} attenuation_sum {:.9e}",
                 sum(&d),
                 sum(&a)
             )
             .unwrap();
+            if f.skylight_f32(&mut sky).unwrap() {
+                write!(s, " skylight_sum {:.9e}", sum(&sky)).unwrap();
+            }
+            s.push('\n');
         } else {
-            writeln!(
+            write!(
                 s,
                 "frame {} a {} b {} w {:.6} density {:016x} attenuation {:016x}",
                 f.spec.frame,
@@ -67,6 +72,10 @@ fn expected(pkg: &Path, f32_mode: bool) -> String {
                 fnv1a(f.attenuation)
             )
             .unwrap();
+            if let Some(plane) = f.skylight {
+                write!(s, " skylight {:016x}", fnv1a(plane)).unwrap();
+            }
+            s.push('\n');
         }
     }
     assert!(
@@ -170,7 +179,7 @@ fn run(exe: &Path, args: &[&str], env: &[(&str, &str)]) -> (bool, String, String
 fn check_plays_like_rust(exe: &Path, env: &[(&str, &str)]) {
     let p = common::packages();
     let (frames, seed) = (FRAMES.to_string(), SEED.to_string());
-    for pkg in [&p.zstd, &p.raw, &p.bits16] {
+    for pkg in [&p.zstd, &p.raw, &p.bits16, &p.skylight] {
         let path = pkg.to_str().unwrap();
         let (ok, out, err) = run(exe, &[path, &frames, &seed], env);
         assert!(ok, "play failed on {path}: {err}");

@@ -16,7 +16,6 @@ pub struct Packages {
     /// zstd, 16 bits.
     pub bits16: PathBuf,
     /// raw chunks, 8 bits, with a skylight channel (`--skylight 4`).
-    #[allow(dead_code)] // read by the api tests, not by the C example's
     pub skylight: PathBuf,
 }
 
