@@ -103,7 +103,13 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
             } else {
                 0..0
             };
-            tile_partial(frames, bi, bj, lo..hi, tail)
+            cloudloop_isa::dispatch(TilePartial {
+                frames,
+                bi,
+                bj,
+                range: lo..hi,
+                tail,
+            })
         })
         .collect();
 
@@ -206,6 +212,33 @@ fn check_lengths(frames: &[&[f32]]) -> usize {
 /// Partial sums of one tile pair (rows from tile `bi`, columns from tile `bj`, `bi ≤ bj`) over the
 /// vector-kernel voxel range `range` (multiples of SUB) plus the scalar voxel range `tail`.
 /// Returns TILE×TILE sums; entries with i ≥ j or beyond n are garbage/zero and ignored.
+///
+/// A [`cloudloop_isa::Kernel`]: compiled for every ISA (the micro-kernel is inlined into it), the
+/// same operations in the same order on each, so D is bit-identical on every path.
+struct TilePartial<'a> {
+    frames: &'a [&'a [f32]],
+    bi: usize,
+    bj: usize,
+    range: std::ops::Range<usize>,
+    tail: std::ops::Range<usize>,
+}
+
+impl cloudloop_isa::Kernel for TilePartial<'_> {
+    type Output = Vec<f64>;
+    #[inline(always)]
+    fn run(self) -> Vec<f64> {
+        let TilePartial {
+            frames,
+            bi,
+            bj,
+            range,
+            tail,
+        } = self;
+        tile_partial(frames, bi, bj, range, tail)
+    }
+}
+
+#[inline(always)]
 fn tile_partial(
     frames: &[&[f32]],
     bi: usize,
@@ -286,8 +319,10 @@ fn sq(x: f32, y: f32) -> f32 {
 /// pairwise sum of its TERMS squared differences. The lane loop is a plain element-wise loop over
 /// fixed-size arrays, which LLVM vectorises (4 or 8 f32 per instruction), and the six input rows
 /// are loaded once for all eight pairs. After FLUSH sub-blocks the f32 lanes are added to f64
-/// lanes, so no f32 lane ever sums more than TERMS·FLUSH terms.
-#[inline(never)]
+/// lanes, so no f32 lane ever sums more than TERMS·FLUSH terms. Inlined into [`TilePartial`], so
+/// each ISA vectorises it with its own register width (SSE2: 8 registers of 4 lanes per pair,
+/// AVX2: 4 of 8, AVX-512: 2 of 16) over the same 32 lanes.
+#[inline(always)]
 fn micro_kernel(a: [&[f32]; MR], b: [&[f32]; NR]) -> [f64; MR * NR] {
     let len = a[0].len();
     debug_assert!(len % SUB == 0);
@@ -509,6 +544,23 @@ mod tests {
         assert_eq!(distance_flops(4, 10), 3.0 * 6.0 * 10.0);
     }
 
+    #[test]
+    fn every_isa_gives_the_same_bits() {
+        // Voxel count with a scalar tail, n spanning two tiles (diagonal and off-diagonal).
+        let frames = random_frames(37, 3 * SUB * FLUSH + 77, 3);
+        let r = refs(&frames);
+        let bits = |isa| {
+            cloudloop_isa::with_isa(isa, || distance_matrix(&r))
+                .iter()
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        let want = bits(cloudloop_isa::Isa::Baseline);
+        for isa in cloudloop_isa::Isa::available() {
+            assert!(bits(isa) == want, "{isa}: D differs from the baseline's");
+        }
+    }
+
     /// Manual timing, not part of the suite: `cargo test -p cloudloop-bake --lib distance::tests::bench -- --ignored --nocapture`.
     #[test]
     #[ignore]
@@ -518,6 +570,12 @@ mod tests {
         let r = refs(&frames);
         let flops = distance_flops(n, voxels);
         distance_matrix(&r[..2]); // start the rayon pool outside the timing
+        for isa in cloudloop_isa::Isa::available() {
+            let t = std::time::Instant::now();
+            cloudloop_isa::with_isa(isa, || distance_matrix(&r));
+            let t = t.elapsed().as_secs_f64();
+            println!("{isa}: {:.1} ms {:.2} GFLOP/s", t * 1e3, flops / t * 1e-9);
+        }
         let t = std::time::Instant::now();
         let fast = distance_matrix(&r);
         let tf = t.elapsed().as_secs_f64();

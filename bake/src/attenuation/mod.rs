@@ -45,7 +45,7 @@ pub fn attenuation(
 ) {
     optical_depth(density, dims, sun, extinction, l);
     l.par_chunks_mut(1 << 14)
-        .for_each(|chunk| chunk.iter_mut().for_each(|x| *x = exp::exp_neg(*x)));
+        .for_each(|chunk| cloudloop_isa::dispatch(exp::ExpNeg(chunk)));
 }
 
 pub(crate) fn check_arrays(what: &str, density: &[f32], dims: [usize; 3], out: &[f32]) -> usize {
@@ -487,6 +487,36 @@ mod tests {
         optical_depth(&[0.0; 8], [2, 2, 2], [0.0, 0.0, 0.0], 1.0, &mut t);
     }
 
+    #[test]
+    fn every_isa_gives_the_same_bits() {
+        // Odd sizes (vector tails), every dominant axis and sign, the x-blocked gather included.
+        let dims = [37, 29, 23];
+        let d = blobs(dims, 5, 6);
+        for sun in [
+            [0.3f32, -0.5, 0.81],
+            [-0.81, 0.5, 0.3],
+            [0.2, 0.9, -0.3],
+            [0.0, 0.0, 1.0],
+        ] {
+            let bits = |isa| {
+                let mut l = vec![0.0; d.len()];
+                cloudloop_isa::with_isa(isa, || attenuation(&d, dims, sun, 0.7, &mut l));
+                l.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            };
+            let want = bits(cloudloop_isa::Isa::Baseline);
+            assert!(
+                want.iter().any(|&b| f32::from_bits(b) < 0.5),
+                "{sun:?}: trivial"
+            );
+            for isa in cloudloop_isa::Isa::available() {
+                assert!(
+                    bits(isa) == want,
+                    "{isa} {sun:?}: L differs from the baseline's"
+                );
+            }
+        }
+    }
+
     /// Manual timing: `cargo test -p cloudloop-bake --lib attenuation::tests::bench -- --ignored --nocapture`.
     #[test]
     #[ignore]
@@ -504,6 +534,12 @@ mod tests {
                 .fold(f64::INFINITY, f64::min)
         };
         for sun in [[0.3f32, -0.5, 0.81], [0.81, -0.5, 0.3], [0.0, 0.0, 1.0]] {
+            for isa in cloudloop_isa::Isa::available() {
+                let t = cloudloop_isa::with_isa(isa, || {
+                    best(&mut || attenuation(&d, dims, sun, 0.1, &mut l))
+                });
+                println!("128^3 sun {sun:?}: {isa} attenuation {t:.1} ms");
+            }
             let ta = best(&mut || attenuation(&d, dims, sun, 0.1, &mut l));
             let tt = best(&mut || optical_depth(&d, dims, sun, 0.1, &mut l));
             let te = best(&mut || l.par_iter_mut().for_each(|x| *x = exp_neg(*x)));

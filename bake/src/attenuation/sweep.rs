@@ -123,16 +123,25 @@ pub fn optical_depth(
             .for_each_init(
                 || vec![0.0f32; 3 * pw],
                 |blend, (j, (g, t))| {
-                    // Window row j = Q·R + p: per sample kind, blend its two slice rows.
+                    // Window row j = Q·R + p: per sample kind, its two slice rows.
                     let (q, p) = (j / REFINE, j % REFINE);
-                    for (kind, out) in blend.chunks_exact_mut(pw).enumerate() {
+                    let rows = std::array::from_fn(|kind| {
                         let (r, fr) = tv[kind][p];
-                        let (lo, hi) = (slice_row(q + r), slice_row(q + r + 1));
-                        for ((o, &l), &h) in out.iter_mut().zip(lo).zip(hi) {
-                            *o = l + fr * (h - l);
-                        }
-                    }
-                    advance_rays(g, t, blend, pw, nq, lu.phase_len(), su, &tu, mid, end);
+                        (slice_row(q + r), slice_row(q + r + 1), fr)
+                    });
+                    cloudloop_isa::dispatch(AdvanceRow {
+                        g,
+                        t,
+                        blend,
+                        rows,
+                        pw,
+                        nq,
+                        wq: lu.phase_len(),
+                        su,
+                        cols: &tu,
+                        mid,
+                        end,
+                    });
                 },
             );
 
@@ -143,7 +152,14 @@ pub fn optical_depth(
             let m = REFINE * (v + 2);
             let rows: [&[f32]; 4] =
                 std::array::from_fn(|i| &window[(m + i - 2) * REFINE * nq..][..REFINE * nq]);
-            interpolate_row(rows, cu, cv, scratch, nq, out);
+            cloudloop_isa::dispatch(InterpolateRow {
+                rows,
+                cu,
+                cv,
+                scratch,
+                nq,
+                out,
+            });
         };
         let init = || vec![0.0f32; 3 * REFINE * nq];
         match geo.a {
@@ -333,12 +349,74 @@ impl Sweep {
     }
 }
 
+/// One window row's step ([`cloudloop_isa::Kernel`], compiled per ISA with the same operations):
+/// blend each sample kind's two slice rows `(lo, hi, fr)` vertically into `blend`, then
+/// [`advance_rays`].
+struct AdvanceRow<'a> {
+    g: &'a mut [f32],
+    t: &'a mut [f32],
+    blend: &'a mut [f32],
+    rows: [(&'a [f32], &'a [f32], f32); 3],
+    pw: usize,
+    nq: usize,
+    wq: usize,
+    su: usize,
+    cols: &'a [Taps; 3],
+    mid: f32,
+    end: f32,
+}
+
+impl cloudloop_isa::Kernel for AdvanceRow<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let AdvanceRow {
+            g,
+            t,
+            blend,
+            rows,
+            pw,
+            nq,
+            wq,
+            su,
+            cols,
+            mid,
+            end,
+        } = self;
+        for (out, (lo, hi, fr)) in blend.chunks_exact_mut(pw).zip(rows) {
+            for ((o, &l), &h) in out.iter_mut().zip(lo).zip(hi) {
+                *o = l + fr * (h - l);
+            }
+        }
+        advance_rays(g, t, blend, pw, nq, wq, su, cols, mid, end);
+    }
+}
+
+/// [`interpolate_row`] as a [`cloudloop_isa::Kernel`].
+struct InterpolateRow<'a> {
+    rows: [&'a [f32]; 4],
+    cu: [f32; 4],
+    cv: [f32; 4],
+    scratch: &'a mut [f32],
+    nq: usize,
+    out: &'a mut [f32],
+}
+
+impl cloudloop_isa::Kernel for InterpolateRow<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        interpolate_row(self.rows, self.cu, self.cv, self.scratch, self.nq, self.out);
+    }
+}
+
 /// Advances one window row of rays by one slice. `blend` holds, per sample kind δ (k - ½, k,
 /// k + ½), the two slice rows around the samples blended vertically (`pw` values each); `cols[δ][p]`
 /// are the horizontal taps per phase. Window ray `Q·R + p` is lattice ray `ρ = Q·R + p + su`, stored
 /// in `g` at `(ρ mod R)·wq + ρ div R`; its τ goes to `t[p·nq + Q]`. Per ray:
 /// `τ = G + mid·ρ(k-½) + end·ρ(k)`, then `G = τ + end·ρ(k) + mid·ρ(k+½)`.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn advance_rays(
     g: &mut [f32],
     t: &mut [f32],
@@ -394,6 +472,7 @@ fn catmull_rom(t: f32) -> [f32; 4] {
 /// voxel centre, clamped to the range of the four nearest rays. `rows` are window rows
 /// `R(v + 2) - 2 ..= R(v + 2) + 1`, each `[phase][Q]` with `nq` rays per phase; voxel x uses
 /// window rays `R(x + 2) + j`, j in -2..=1. `scratch` holds 3 window rows.
+#[inline(always)]
 fn interpolate_row(
     rows: [&[f32]; 4],
     cu: [f32; 4],
