@@ -46,7 +46,7 @@ fn parse_bits(s: &str) -> Result<u8, String> {
 /// Bake a simulated cloud sequence into an endless, randomly playable, pre-lit cloud-loop package
 /// (Eguchi, Dobashi & Yamamoto: D_ij, leap probabilities, sun attenuation per voxel).
 #[derive(Debug, Parser)]
-#[command(name = "cloudloop-bake", version)]
+#[command(name = "cloudloop-bake", version, long_version = cloudloop_cli::long_version())]
 struct Args {
     /// Frames: files, folders (every .vdb/.npy/.raw in them) or glob patterns; natural order.
     #[arg(required = true)]
@@ -185,6 +185,11 @@ fn summary_text(s: &BakeSummary) -> String {
         t,
         "  transitions kept {}  (sigma {:.4}), component {} decision frames, {} of {} frames reachable forever",
         s.transitions_kept, s.sigma, s.component_nodes, s.reachable_frames, s.frames
+    );
+    let _ = writeln!(
+        t,
+        "  vector unit {} (CLOUDLOOP_ISA forces one; the package is the same on every one)",
+        cloudloop_isa::active()
     );
     t
 }

@@ -35,22 +35,46 @@ pub fn attenuation_channel(bits: u8) -> ChannelInfo {
     }
 }
 
-/// Quantize `values` into `out` (`values.len() * bytes_per_voxel` bytes).
+/// Quantize `values` into `out` (`values.len() * bytes_per_voxel` bytes), compiled for the
+/// run-time ISA ([`cloudloop_isa::dispatch`]; the same bytes on every path).
 pub fn quantize_into(values: &[f32], ch: &ChannelInfo, out: &mut [u8]) {
-    let inv = 1.0 / ch.scale;
-    let qmax = ch.qmax() as f32;
-    let q = |v: f32| (v * inv + 0.5).clamp(0.0, qmax) as u32;
-    match ch.bytes_per_voxel() {
-        1 => {
-            assert_eq!(out.len(), values.len(), "quantize_into: output length");
-            for (o, &v) in out.iter_mut().zip(values) {
-                *o = q(v) as u8;
-            }
-        }
-        _ => {
-            assert_eq!(out.len(), values.len() * 2, "quantize_into: output length");
-            for (o, &v) in out.chunks_exact_mut(2).zip(values) {
+    let bytes = ch.bytes_per_voxel();
+    assert_eq!(
+        out.len(),
+        values.len() * bytes,
+        "quantize_into: output length"
+    );
+    cloudloop_isa::dispatch(Quantize {
+        values,
+        inv: 1.0 / ch.scale,
+        qmax: ch.qmax() as f32,
+        wide: bytes != 1,
+        out,
+    });
+}
+
+/// The loop of [`quantize_into`]: `round(v / scale)` clamped to `0..=qmax` (NaN → 0).
+struct Quantize<'a> {
+    values: &'a [f32],
+    inv: f32,
+    qmax: f32,
+    wide: bool,
+    out: &'a mut [u8],
+}
+
+impl cloudloop_isa::Kernel for Quantize<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let (inv, qmax) = (self.inv, self.qmax);
+        let q = |v: f32| (v * inv + 0.5).clamp(0.0, qmax) as u32;
+        if self.wide {
+            for (o, &v) in self.out.chunks_exact_mut(2).zip(self.values) {
                 o.copy_from_slice(&(q(v) as u16).to_le_bytes());
+            }
+        } else {
+            for (o, &v) in self.out.iter_mut().zip(self.values) {
+                *o = q(v) as u8;
             }
         }
     }
@@ -87,6 +111,35 @@ mod tests {
                     "{bits} {max}: {top}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn every_isa_gives_the_same_bytes() {
+        // Values across the range, beyond it, negative, NaN and infinite; odd length.
+        let vals: Vec<f32> = (0..10_007)
+            .map(|i| match i % 97 {
+                0 => f32::NAN,
+                1 => f32::INFINITY,
+                2 => -1.0,
+                _ => (i as f32 * 0.618).fract() * 3.3,
+            })
+            .collect();
+        for bits in [8u8, 16] {
+            let ch = density_channel(bits, 3.0);
+            let run = |isa| {
+                let mut q = vec![0u8; vals.len() * ch.bytes_per_voxel()];
+                cloudloop_isa::with_isa(isa, || quantize_into(&vals, &ch, &mut q));
+                q
+            };
+            let want = run(cloudloop_isa::Isa::Baseline);
+            for isa in cloudloop_isa::Isa::available() {
+                assert!(run(isa) == want, "{isa}, {bits} bits: bytes differ");
+            }
+            assert_eq!(
+                &want[..ch.bytes_per_voxel()],
+                &vec![0; ch.bytes_per_voxel()][..]
+            );
         }
     }
 

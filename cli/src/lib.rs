@@ -41,4 +41,4 @@ macro_rules! note {
 
 pub use output::{create_dir_all, write_file, write_json_pretty, OutputFile};
 pub use parse::{parse_size, parse_vec3};
-pub use report::{main, message, Usage};
+pub use report::{long_version, main, message, Usage};

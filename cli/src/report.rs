@@ -31,13 +31,40 @@ impl std::error::Error for Usage {}
 /// module docs say. `name` is the binary's name, e.g. `cloudloop-bake`.
 ///
 /// It first installs the signal handling of [`crate::signals`] (SIGINT/SIGTERM/SIGHUP remove
-/// unfinished outputs' temporary files, then end the process with the signal).
+/// unfinished outputs' temporary files, then end the process with the signal), and refuses a
+/// `CLOUDLOOP_ISA` that names no instruction set or one this CPU lacks (a usage error), before
+/// any kernel could meet it.
 pub fn main(name: &str, run: impl FnOnce() -> anyhow::Result<ExitCode>) -> ExitCode {
     crate::signals::install();
+    if let Err(e) = cloudloop_isa::from_env() {
+        return report(name, &anyhow::Error::new(Usage(e.to_string())));
+    }
     match run() {
         Ok(code) => code,
         Err(e) => report(name, &e),
     }
+}
+
+/// `--version` text of every binary: the version and the vector unit its kernels run
+/// ([`cloudloop_isa`]: the best this CPU has, or what `CLOUDLOOP_ISA` forces), e.g.
+/// `0.1.0 (vector unit avx512; this CPU has sse2 avx2 avx512)`.
+pub fn long_version() -> &'static str {
+    static TEXT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    TEXT.get_or_init(|| {
+        let have: Vec<&str> = cloudloop_isa::Isa::available()
+            .iter()
+            .map(|i| i.name())
+            .collect();
+        let unit = match cloudloop_isa::from_env() {
+            Ok(isa) => isa.to_string(),
+            Err(e) => format!("none: {e}"),
+        };
+        format!(
+            "{} (vector unit {unit}; this CPU has {})",
+            env!("CARGO_PKG_VERSION"),
+            have.join(" ")
+        )
+    })
 }
 
 /// Reports `e` on stderr (unless it is a broken pipe) and returns the exit status for it.

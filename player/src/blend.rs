@@ -78,39 +78,73 @@ pub fn attenuation_exact(w: f32, la: f32, lb: f32) -> f32 {
     (w * la.log2() + (1.0 - w) * lb.log2()).exp2()
 }
 
-/// Fixed-point `round(w·qa + (1-w)·qb)` over 8-bit voxels (the quantized form of eq. 2 / eq. 6).
+/// Fixed-point `round(w·qa + (1-w)·qb)` over 8-bit voxels (the quantized form of eq. 2 / eq. 6),
+/// compiled for the run-time ISA ([`cloudloop_isa::dispatch`]; integer arithmetic, the same
+/// bytes on every path).
 pub fn lerp_q8(w: f32, a: &[u8], b: &[u8], out: &mut [u8]) {
     let wa = (w.clamp(0.0, 1.0) * 65536.0).round() as u32;
-    let wb = 65536 - wa;
-    // Cannot overflow (wa + wb = 2^16, x, y <= 255); wrapping ops keep the loop free of
-    // overflow checks (debug assertions are on in the dev profile) so it vectorises.
-    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-        let v = wa
-            .wrapping_mul(x as u32)
-            .wrapping_add(wb.wrapping_mul(y as u32))
-            .wrapping_add(32768);
-        *o = (v >> 16) as u8;
+    cloudloop_isa::dispatch(LerpQ8 { wa, a, b, out });
+}
+
+struct LerpQ8<'a> {
+    wa: u32,
+    a: &'a [u8],
+    b: &'a [u8],
+    out: &'a mut [u8],
+}
+
+impl cloudloop_isa::Kernel for LerpQ8<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let (wa, wb) = (self.wa, 65536 - self.wa);
+        // Cannot overflow (wa + wb = 2^16, x, y <= 255); wrapping ops keep the loop free of
+        // overflow checks (debug assertions are on in the dev profile) so it vectorises.
+        for ((o, &x), &y) in self.out.iter_mut().zip(self.a).zip(self.b) {
+            let v = wa
+                .wrapping_mul(x as u32)
+                .wrapping_add(wb.wrapping_mul(y as u32))
+                .wrapping_add(32768);
+            *o = (v >> 16) as u8;
+        }
     }
 }
 
-/// Fixed-point `round(w·qa + (1-w)·qb)` over little-endian 16-bit voxels (byte slices).
+/// Fixed-point `round(w·qa + (1-w)·qb)` over little-endian 16-bit voxels (byte slices), compiled
+/// for the run-time ISA like [`lerp_q8`].
 pub fn lerp_q16(w: f32, a: &[u8], b: &[u8], out: &mut [u8]) {
     let wa = (w.clamp(0.0, 1.0) as f64 * 4294967296.0).round() as u64;
-    let wb = (1u64 << 32) - wa;
-    for ((o, x), y) in out
-        .chunks_exact_mut(2)
-        .zip(a.chunks_exact(2))
-        .zip(b.chunks_exact(2))
-    {
-        let x = u16::from_le_bytes([x[0], x[1]]) as u64;
-        let y = u16::from_le_bytes([y[0], y[1]]) as u64;
-        // < 2^48: no overflow; wrapping ops avoid overflow checks in the hot loop.
-        let v = (wa
-            .wrapping_mul(x)
-            .wrapping_add(wb.wrapping_mul(y))
-            .wrapping_add(1 << 31)
-            >> 32) as u16;
-        o.copy_from_slice(&v.to_le_bytes());
+    cloudloop_isa::dispatch(LerpQ16 { wa, a, b, out });
+}
+
+struct LerpQ16<'a> {
+    wa: u64,
+    a: &'a [u8],
+    b: &'a [u8],
+    out: &'a mut [u8],
+}
+
+impl cloudloop_isa::Kernel for LerpQ16<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let (wa, wb) = (self.wa, (1u64 << 32) - self.wa);
+        for ((o, x), y) in self
+            .out
+            .chunks_exact_mut(2)
+            .zip(self.a.chunks_exact(2))
+            .zip(self.b.chunks_exact(2))
+        {
+            let x = u16::from_le_bytes([x[0], x[1]]) as u64;
+            let y = u16::from_le_bytes([y[0], y[1]]) as u64;
+            // < 2^48: no overflow; wrapping ops avoid overflow checks in the hot loop.
+            let v = (wa
+                .wrapping_mul(x)
+                .wrapping_add(wb.wrapping_mul(y))
+                .wrapping_add(1 << 31)
+                >> 32) as u16;
+            o.copy_from_slice(&v.to_le_bytes());
+        }
     }
 }
 
@@ -168,11 +202,27 @@ impl ExactTable {
     pub fn weight(&self) -> f32 {
         self.w
     }
-    /// Blend 8-bit planes through the table.
+    /// Blend 8-bit planes through the table (a gather: compiled for the run-time ISA too, but a
+    /// table lookup per voxel gains little from wider vectors).
     pub fn apply(&self, a: &[u8], b: &[u8], out: &mut [u8]) {
         let lut: &[u8; 65536] = self.lut[..].try_into().expect("65536 entries");
-        for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-            *o = lut[(x as usize) << 8 | y as usize];
+        cloudloop_isa::dispatch(Lookup { lut, a, b, out });
+    }
+}
+
+struct Lookup<'a> {
+    lut: &'a [u8; 65536],
+    a: &'a [u8],
+    b: &'a [u8],
+    out: &'a mut [u8],
+}
+
+impl cloudloop_isa::Kernel for Lookup<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        for ((o, &x), &y) in self.out.iter_mut().zip(self.a).zip(self.b) {
+            *o = self.lut[(x as usize) << 8 | y as usize];
         }
     }
 }
@@ -192,16 +242,38 @@ pub fn exact_q16(info: &ChannelInfo, w: f32, a: &[u8], b: &[u8], out: &mut [u8])
     }
 }
 
-/// Dequantize a plane: `out[v] = q[v] · scale`. `bytes` holds `out.len()` voxels.
+/// Dequantize a plane: `out[v] = q[v] · scale`. `bytes` holds `out.len()` voxels. Compiled for
+/// the run-time ISA ([`cloudloop_isa::dispatch`]; one exact int→float and one multiply per voxel,
+/// the same bits on every path).
 pub fn dequantize(info: &ChannelInfo, bytes: &[u8], out: &mut [f32]) {
-    let s = info.scale;
-    if info.bits > 8 {
-        for (o, q) in out.iter_mut().zip(bytes.chunks_exact(2)) {
-            *o = u16::from_le_bytes([q[0], q[1]]) as f32 * s;
-        }
-    } else {
-        for (o, &q) in out.iter_mut().zip(bytes) {
-            *o = q as f32 * s;
+    cloudloop_isa::dispatch(Dequantize {
+        scale: info.scale,
+        wide: info.bits > 8,
+        bytes,
+        out,
+    });
+}
+
+struct Dequantize<'a> {
+    scale: f32,
+    wide: bool,
+    bytes: &'a [u8],
+    out: &'a mut [f32],
+}
+
+impl cloudloop_isa::Kernel for Dequantize<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let s = self.scale;
+        if self.wide {
+            for (o, q) in self.out.iter_mut().zip(self.bytes.chunks_exact(2)) {
+                *o = u16::from_le_bytes([q[0], q[1]]) as f32 * s;
+            }
+        } else {
+            for (o, &q) in self.out.iter_mut().zip(self.bytes) {
+                *o = q as f32 * s;
+            }
         }
     }
 }
@@ -301,6 +373,44 @@ mod tests {
                 let r = (k as f64 * q(&a) + (m - k) as f64 * q(&b)) / m as f64;
                 assert!((q(&out) - r).abs() <= 0.5 + 1e-6, "{} vs {r}", q(&out));
             }
+        }
+    }
+
+    #[test]
+    fn every_isa_gives_the_same_bytes() {
+        let mut r = Rng(0xC0FFEE);
+        let a: Vec<u8> = (0..40_006).map(|_| r.next() as u8).collect();
+        let b: Vec<u8> = (0..40_006).map(|_| r.next() as u8).collect();
+        let table = ExactTable::new(0.3, &info(8));
+        let run = |isa| {
+            cloudloop_isa::with_isa(isa, || {
+                let mut outs = Vec::new();
+                for w in [0.0f32, 0.3, 0.5, 2.0 / 3.0, 1.0] {
+                    let mut o = vec![0u8; a.len()];
+                    lerp_q8(w, &a, &b, &mut o);
+                    outs.push(o);
+                    let mut o = vec![0u8; a.len()];
+                    lerp_q16(w, &a, &b, &mut o);
+                    outs.push(o);
+                }
+                let mut o = vec![0u8; a.len()];
+                table.apply(&a, &b, &mut o);
+                outs.push(o);
+                for bits in [8, 16] {
+                    let n = a.len() / if bits > 8 { 2 } else { 1 };
+                    let mut f = vec![0f32; n];
+                    dequantize(&info(bits), &a, &mut f);
+                    outs.push(f.iter().flat_map(|v| v.to_le_bytes()).collect());
+                }
+                outs
+            })
+        };
+        let want = run(cloudloop_isa::Isa::Baseline);
+        for isa in cloudloop_isa::Isa::available() {
+            assert!(
+                run(isa) == want,
+                "{isa}: blended bytes differ from the baseline's"
+            );
         }
     }
 

@@ -18,6 +18,7 @@ use clap::{Parser, Subcommand};
 #[command(
     name = "cloudloop-play",
     version,
+    long_version = cloudloop_cli::long_version(),
     about = "Play cloudloop packages: an endless seeded stream of crossfaded cloud frames"
 )]
 struct Cli {

@@ -18,7 +18,7 @@ use std::time::Instant;
 
 /// Generate a loopable simulated smoke/cloud sequence (an orbiting emitter).
 #[derive(Debug, Parser)]
-#[command(name = "cloudloop-synth", version)]
+#[command(name = "cloudloop-synth", version, long_version = cloudloop_cli::long_version())]
 struct Args {
     /// Grid size N (the volume is N x N x N, z up).
     #[arg(long, default_value_t = 64)]

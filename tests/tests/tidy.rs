@@ -92,6 +92,14 @@ const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
         "the memory map of a package file (`map_file`, memmap2::Mmap::map)",
     ),
     (
+        "isa/src/lib.rs",
+        2,
+        "the run-time vector unit (`run_on`): calling the `#[target_feature]` AVX2 and AVX-512 \
+         instantiations of a kernel, each after `Isa::is_available` detected the features; \
+         every numeric kernel of bake and player dispatches through it, so they stay \
+         `forbid(unsafe_code)`",
+    ),
+    (
         "player/src/main.rs",
         3,
         "the SIGBUS handler of cloudloop-play: async-signal-safe write(2) and _exit(2), and \
