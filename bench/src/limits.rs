@@ -5,6 +5,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
+use cloudloop_isa::Isa;
 use rayon::prelude::*;
 
 /// Seconds of one call of `f`.
@@ -49,45 +50,33 @@ pub fn best_of_pair(reps: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> (f
 /// enough to stay in registers (12 of the 16 xmm/ymm registers of SSE/AVX).
 const CHAINS: usize = 12;
 
-/// The arithmetic peak kernel for the ISA this binary was compiled for: CHAINS independent
-/// vectors of `lanes` f32, each updated `c = c·m + a` per iteration (one FMA where the build has
-/// FMA, else one mul and one add), all in registers. Plain safe Rust that the compiler
-/// vectorises for the build's target features — the same features the production kernels get.
-/// (The CPU's best ISA cannot be reached from a baseline build without `unsafe` run-time
-/// dispatch; build with `RUSTFLAGS="-C target-cpu=native"` to measure it.)
+/// The arithmetic peak kernel of one ISA ([`cloudloop_isa::Isa`]): CHAINS independent vectors
+/// of `lanes` f32, each updated `c = c·m + a` per iteration (one FMA where the ISA has FMA, else
+/// one mul and one add), all in registers. Plain safe Rust, compiled for the ISA by
+/// [`cloudloop_isa::run_on`] exactly as the production kernels are: the baseline (SSE2, no FMA)
+/// is what the build targets, AVX2 and AVX-512 (both with FMA) what the CPU may have.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PeakKernel {
+    pub isa: Isa,
     pub lanes: usize,
     pub fma: bool,
 }
 
 impl PeakKernel {
-    pub fn compiled() -> PeakKernel {
-        let lanes = if cfg!(target_feature = "avx512f") {
-            16
-        } else if cfg!(target_feature = "avx") {
-            8
-        } else {
-            4
+    pub fn for_isa(isa: Isa) -> PeakKernel {
+        let (lanes, fma) = match isa {
+            Isa::Baseline if cfg!(target_feature = "avx512f") => (16, cfg!(target_feature = "fma")),
+            Isa::Baseline if cfg!(target_feature = "avx") => (8, cfg!(target_feature = "fma")),
+            Isa::Baseline => (4, cfg!(target_feature = "fma")),
+            Isa::Avx2 => (8, true),
+            Isa::Avx512 => (16, true),
         };
-        PeakKernel {
-            lanes,
-            fma: cfg!(target_feature = "fma"),
-        }
+        PeakKernel { isa, lanes, fma }
     }
 
     pub fn describe(self) -> String {
-        let isa = match (cfg!(target_arch = "x86_64"), self.lanes) {
-            (true, 16) => "AVX-512",
-            (true, 8) => "AVX",
-            (true, _) => "SSE",
-            (false, _) => "SIMD",
-        };
-        if self.fma {
-            format!("{isa} FMA, {} lanes", self.lanes)
-        } else {
-            format!("{isa} mul+add, {} lanes (no FMA in this build)", self.lanes)
-        }
+        let op = if self.fma { "FMA" } else { "mul+add, no FMA" };
+        format!("{} {op}, {} lanes", self.isa, self.lanes)
     }
 
     /// Flops per inner iteration: CHAINS vectors × lanes × 2 (one mul and one add, or one FMA).
@@ -96,7 +85,22 @@ impl PeakKernel {
     }
 
     fn run(self, iters: u64) -> f32 {
-        match (self.lanes, self.fma) {
+        cloudloop_isa::run_on(self.isa, Chains { k: self, iters })
+    }
+}
+
+/// [`chains`] for a [`PeakKernel`], compiled for its ISA.
+struct Chains {
+    k: PeakKernel,
+    iters: u64,
+}
+
+impl cloudloop_isa::Kernel for Chains {
+    type Output = f32;
+    #[inline(always)]
+    fn run(self) -> f32 {
+        let iters = self.iters;
+        match (self.k.lanes, self.k.fma) {
             (16, true) => chains::<16, true>(iters),
             (16, false) => chains::<16, false>(iters),
             (8, true) => chains::<8, true>(iters),
@@ -109,7 +113,10 @@ impl PeakKernel {
 
 /// `c = c·m + a` on CHAINS vectors of W lanes for `iters` iterations. The accumulators go
 /// through `black_box` at the end so no lane can be optimised away; `m` and `a` are opaque so
-/// nothing is folded. Converges to a/(1-m) = 0.1: no overflow, no subnormals.
+/// nothing is folded. Converges to a/(1-m) = 0.1: no overflow, no subnormals. `FMA` uses
+/// `mul_add`, one instruction where the ISA has FMA (never on the baseline: there it would be
+/// a libm call).
+#[inline(always)]
 fn chains<const W: usize, const FMA: bool>(iters: u64) -> f32 {
     let mut acc = [[0f32; W]; CHAINS];
     for (k, c) in acc.iter_mut().enumerate() {
@@ -284,12 +291,14 @@ mod tests {
 
     #[test]
     fn peak_kernel_runs_and_counts_flops() {
-        let k = PeakKernel::compiled();
-        // 200000 iterations of c = c·m + a from c ≤ 0.11 stay near the fixed point 0.1.
-        let v = k.run(200_000);
-        let n = (CHAINS * k.lanes) as f32;
-        assert!(v.is_finite() && v > 0.0 && v < 0.2 * n, "{k:?}: {v}");
-        assert_eq!(k.flops_per_iter(), (CHAINS * k.lanes * 2) as f64);
+        for isa in Isa::available() {
+            let k = PeakKernel::for_isa(isa);
+            // 200000 iterations of c = c·m + a from c ≤ 0.11 stay near the fixed point 0.1.
+            let v = k.run(200_000);
+            let n = (CHAINS * k.lanes) as f32;
+            assert!(v.is_finite() && v > 0.0 && v < 0.2 * n, "{k:?}: {v}");
+            assert_eq!(k.flops_per_iter(), (CHAINS * k.lanes * 2) as f64);
+        }
         let start: f32 = (0..CHAINS).map(|i| 4.0 * i as f32 * 0.01).sum();
         assert!((chains::<4, false>(0) - start).abs() < 1e-5);
     }

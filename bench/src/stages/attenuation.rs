@@ -4,6 +4,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use cloudloop_bake::{attenuation, pipeline};
+use cloudloop_isa::{with_isa, Isa};
 
 use crate::limits::{self, best_of, time};
 use crate::report::{mib, secs, Report};
@@ -101,7 +102,39 @@ impl Ctx {
                 "<= 5x",
                 x <= 5.0,
             );
-            r.row("attenuation / memcpy", format!("{:.1}x", t_att / mc));
+            r.row(
+                &format!("attenuation / memcpy ({})", cloudloop_isa::active()),
+                format!("{:.1}x", t_att / mc),
+            );
+            // Each path this CPU has, on the same frame (the same bits on each: tested).
+            let mut base = 0.0;
+            for isa in Isa::available() {
+                let t = with_isa(isa, || {
+                    best_of(5, Duration::from_millis(400), || {
+                        attenuation::attenuation(black_box(&frame), dims, sun, k, &mut l)
+                    })
+                });
+                if isa == Isa::Baseline {
+                    base = t;
+                }
+                let x = t / mc;
+                let line = format!(
+                    "{:>9}  {x:.1}x memcpy, {:.2}x faster than {}",
+                    secs(t),
+                    base / t,
+                    Isa::Baseline
+                );
+                if isa == Isa::best() {
+                    r.goal(
+                        &format!("{isa}: attenuation / memcpy, max |dL| 0.02"),
+                        line,
+                        "<= 15x",
+                        x <= 15.0,
+                    );
+                } else {
+                    r.row(&format!("{isa}: attenuation"), line);
+                }
+            }
         }
     }
 }

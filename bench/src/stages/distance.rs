@@ -4,6 +4,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use cloudloop_bake::distance;
+use cloudloop_isa::{with_isa, Isa};
 
 use crate::limits::{best_of, best_of_pair};
 use crate::report::{secs, Report};
@@ -61,36 +62,81 @@ impl Ctx {
             x >= 10.0,
         );
         let pc = self.lim.peak_compiled;
-        let pct = 100.0 * gf / pc.all;
-        r.goal(
-            "share of the compiled-ISA peak, all threads",
-            format!(
-                "{pct:.0}% of {:.1} GFLOP/s ({})",
-                pc.all,
-                pc.kernel.describe()
-            ),
-            ">= 30%",
-            pct >= 30.0,
+        let pb = self.lim.peak_best;
+        r.row(
+            "  (distance_matrix above runs on)",
+            cloudloop_isa::active().to_string(),
         );
+        // Each path this CPU has, on the same frames: time, share of its own peak and of the best.
+        let mut baseline_rate = 0.0;
+        for isa in Isa::available() {
+            let Some(p) = self.lim.peaks[isa as usize] else {
+                continue;
+            };
+            let t = with_isa(isa, || {
+                best_of(self.cfg.distance_reps, Duration::ZERO, || {
+                    black_box(distance::distance_matrix(black_box(&refs)));
+                })
+            });
+            let g = flops / t / 1e9;
+            if isa == Isa::Baseline {
+                baseline_rate = g;
+                let pct = 100.0 * g / pc.all;
+                r.goal(
+                    &format!("{isa}: share of the compiled-ISA peak"),
+                    format!(
+                        "{:>9}  {g:>6.2} GFLOP/s = {pct:.0}% of {:.1} ({})",
+                        secs(t),
+                        pc.all,
+                        pc.kernel.describe()
+                    ),
+                    ">= 30%",
+                    pct >= 30.0,
+                );
+            } else {
+                r.row(
+                    &format!("{isa}: share of its own peak"),
+                    format!(
+                        "{:>9}  {g:>6.2} GFLOP/s = {:.0}% of {:.1} ({}); {:.2}x {}",
+                        secs(t),
+                        100.0 * g / p.all,
+                        p.all,
+                        p.kernel.describe(),
+                        g / baseline_rate,
+                        Isa::Baseline
+                    ),
+                );
+            }
+            if isa == Isa::best() {
+                let pct = 100.0 * g / pb.all;
+                r.goal(
+                    &format!("{isa}: share of the best-ISA FMA peak, all threads"),
+                    format!("{pct:.0}% of {:.1} GFLOP/s", pb.all),
+                    ">= 40%",
+                    pct >= 40.0,
+                );
+            }
+        }
         if let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(1).build() {
             let t1 = best_of(1, Duration::ZERO, || {
                 black_box(pool.install(|| distance::distance_matrix(black_box(&refs))));
             });
             let g1 = flops / t1 / 1e9;
             r.row(
-                "distance_matrix on 1 thread",
+                &format!("distance_matrix on 1 thread ({})", cloudloop_isa::active()),
                 format!(
-                    "{:>9}  {g1:>6.2} GFLOP/s = {:.0}% of the 1-thread peak {:.1}; {:.1}x naive",
+                    "{:>9}  {g1:>6.2} GFLOP/s = {:.0}% of the best-ISA 1-thread peak {:.1}; {:.1}x naive",
                     secs(t1),
-                    100.0 * g1 / pc.single,
-                    pc.single,
+                    100.0 * g1 / pb.single,
+                    pb.single,
                     tn / t1
                 ),
             );
         }
         r.note(
-            "  ceiling: eq. 1 is sub + mul + add per pair-voxel; with FMA (sub + fma) or with 2 add + 2 mul\n  \
-             pipes (AMD Zen) the add side saturates first, so at most 75% of the a*b+c peak is reachable",
+            "  ceiling: eq. 1 is sub + mul + add per pair-voxel, 3 flops in 3 vector ops, and no FMA\n  \
+             (bit-identity on every ISA); the FMA peak does 2 flops per op, so on 2 FMA pipes (Intel) at\n  \
+             most 50% of it is reachable, on 2 add + 2 mul pipes (AMD Zen) 75% of the mul+add peak",
         );
     }
 }

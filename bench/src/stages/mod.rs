@@ -21,6 +21,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
+use cloudloop_isa::Isa;
+
 use crate::limits::{self, Bandwidth, Peak, PeakKernel};
 use crate::report::{mib, Report};
 use crate::Config;
@@ -33,27 +35,40 @@ pub struct Bins {
 
 #[derive(Debug, Clone, Copy)]
 pub struct Limits {
+    /// The peak of the build's baseline ISA (SSE2 on x86-64).
     pub peak_compiled: Peak,
+    /// The peak of the CPU's best ISA (with FMA where it has it).
+    pub peak_best: Peak,
+    /// The peak of every ISA this CPU can run, by `Isa as usize`.
+    pub peaks: [Option<Peak>; 3],
     pub bw: Bandwidth,
 }
 
 pub fn limits(r: &mut Report, cfg: &Config) -> Limits {
     r.section("machine limits (measured in this run)");
-    let kc = PeakKernel::compiled();
-    let peak_compiled = limits::measure_peak(kc, 0.15);
     let line = |p: &Peak| {
         format!(
             "{:>6.1} GFLOP/s 1 thread, {:>6.1} GFLOP/s {} threads",
             p.single, p.all, p.threads
         )
     };
+    let mut peaks = [None; 3];
+    for isa in Isa::available() {
+        let k = PeakKernel::for_isa(isa);
+        let p = limits::measure_peak(k, 0.15);
+        let what = if isa == Isa::Baseline {
+            "compiled ISA"
+        } else {
+            "run-time ISA"
+        };
+        r.row(&format!("peak, {what}: {}", k.describe()), line(&p));
+        peaks[isa as usize] = Some(p);
+    }
+    let peak_compiled = peaks[Isa::Baseline as usize].expect("the baseline always runs");
+    let peak_best = peaks[Isa::best() as usize].unwrap_or(peak_compiled);
     r.row(
-        &format!("peak, compiled ISA: {}", kc.describe()),
-        line(&peak_compiled),
-    );
-    r.row(
-        "peak, best ISA of this CPU",
-        "not measured: the build cannot run it without unsafe dispatch (see BENCHMARKS.md)",
+        "kernels run on (CLOUDLOOP_ISA forces one)",
+        cloudloop_isa::active().to_string(),
     );
     r.note(
         "  (12 independent register-resident chains c = c*m + a per thread; 2 flops per mul+add or FMA)",
@@ -73,7 +88,12 @@ pub fn limits(r: &mut Report, cfg: &Config) -> Limits {
             bw.read_single, bw.read_all
         ),
     );
-    Limits { peak_compiled, bw }
+    Limits {
+        peak_compiled,
+        peak_best,
+        peaks,
+        bw,
+    }
 }
 
 /// State carried between sections.

@@ -6,6 +6,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use cloudloop_isa::{with_isa, Isa};
 use cloudloop_player::{Player, PlayerOptions};
 
 use crate::limits;
@@ -64,6 +65,20 @@ impl Ctx {
                 ),
                 "<= 3x memcpy",
                 n > 0 && x <= 3.0,
+            );
+        }
+        // Crossfade frames on each path this CPU has (the same frames on each: tested).
+        for isa in Isa::available() {
+            let st = with_isa(isa, || play(&raw, base, secs_play / 2.0))?;
+            let per = st.cf_s / st.cf_n.max(1) as f64;
+            r.row(
+                &format!("  {isa}: raw crossfade frames"),
+                format!(
+                    "{:>7.0} frames/s ({} frames) = {:.2}x memcpy",
+                    1.0 / per,
+                    st.cf_n,
+                    per / mc
+                ),
             );
         }
         let st_nocrc = play(
