@@ -353,11 +353,12 @@ fn micro_kernel(a: [&[f32]; MR], b: [&[f32]; NR]) -> [f64; MR * NR] {
         s += SUB;
         pending += 1;
         if pending == FLUSH || s >= len {
-            for (lanes64, lanes32) in acc64.iter_mut().zip(acc.iter_mut()) {
-                for (x, y) in lanes64.iter_mut().zip(lanes32.iter_mut()) {
-                    *x += f64::from(*y);
-                    *y = 0.0;
-                }
+            // One flat loop over all pairs' lanes (nested loops got the pair loop vectorised
+            // with gathers and scatters on AVX-512); the same operations either way.
+            let flat64 = acc64.as_flattened_mut();
+            for (x, y) in flat64.iter_mut().zip(acc.as_flattened_mut()) {
+                *x += f64::from(*y);
+                *y = 0.0;
             }
             pending = 0;
         }

@@ -123,11 +123,12 @@ fn chains<const W: usize, const FMA: bool>(iters: u64) -> f32 {
         *c = [k as f32 * 0.01; W];
     }
     let (m, a) = (black_box(0.999_999f32), black_box(1e-7f32));
+    // One flat loop over the CHAINS·W lanes: LLVM keeps them in CHAINS registers. (Nested loops
+    // over chains and lanes got the chain loop vectorised with gathers and scatters on AVX-512.)
+    let lanes = acc.as_flattened_mut();
     for _ in 0..iters {
-        for c in acc.iter_mut() {
-            for v in c.iter_mut() {
-                *v = if FMA { v.mul_add(m, a) } else { *v * m + a };
-            }
+        for v in lanes.iter_mut() {
+            *v = if FMA { v.mul_add(m, a) } else { *v * m + a };
         }
     }
     black_box(acc).iter().flatten().sum()
