@@ -10,7 +10,7 @@ DEMO_FRAMES ?= 120
 DEMO_SIZE ?= 256x256
 SAMPLE ?= samples/mantaflow-steady
 
-.PHONY: all build test demo blender-render bench bench-quick fmt clippy fuzz-build python-env \
+.PHONY: all build test demo blender-render bench bench-quick fmt clippy fuzz-build check-aarch64 python-env \
 	python-test clean
 
 all: build
@@ -37,6 +37,13 @@ python-env:
 # pytest exits 5 when it collects no tests: make fails on that too.
 python-test: python-env
 	CLOUDLOOP_BIN_DIR=$(abspath $(BIN)) $(VENV)/bin/python -m pytest -q -p no:cacheprovider python/tests
+
+# The kernels dispatch per ISA on x86-64 only; the same crates must build for aarch64 (baseline
+# path only). Needs `rustup target add aarch64-unknown-linux-gnu` and a C cross compiler for
+# zstd-sys (Debian: gcc-aarch64-linux-gnu).
+check-aarch64:
+	CC_aarch64_unknown_linux_gnu=aarch64-linux-gnu-gcc $(CARGO) check --target aarch64-unknown-linux-gnu \
+		-p cloudloop-isa -p cloudloop-bake -p cloudloop-player
 
 # The fuzz target builds on stable; running it over the committed seeds is a smoke test.
 # Real fuzzing: RUSTC_BOOTSTRAP=1 cargo fuzz run package fuzz/corpus/package fuzz/corpus-seed
