@@ -197,8 +197,9 @@ pub fn active() -> Isa {
 }
 
 /// Runs `f` with every [`dispatch`] in the process (all threads, so rayon's too) on `isa`.
-/// Scopes are serialised by a global lock; kernels dispatched meanwhile by code outside the
-/// scope run on `isa` as well, which changes no result (that is the point of this crate).
+/// Scopes are serialised by a global lock, so they must not nest (a nested call deadlocks);
+/// kernels dispatched meanwhile by code outside the scope run on `isa` as well, which changes no
+/// result (that is the point of this crate).
 ///
 /// # Panics
 /// When this CPU cannot run `isa`.
@@ -315,7 +316,7 @@ mod tests {
     }
 
     #[test]
-    fn every_path_gives_the_same_bits_and_scopes_nest() {
+    fn every_path_gives_the_same_bits_and_the_scope_forces_it() {
         let x: Vec<f32> = (0..10_000).map(|i| (i as f32 * 0.37).sin() * 3.0).collect();
         let run = |isa| {
             let mut o = vec![0.0f32; x.len()];
@@ -332,5 +333,7 @@ mod tests {
         for isa in Isa::available() {
             assert_eq!(run(isa), want, "{isa}");
         }
+        // Outside a scope the process-wide choice is back.
+        assert_eq!(OVERRIDE.load(Ordering::Relaxed), 0);
     }
 }
