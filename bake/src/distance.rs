@@ -290,7 +290,7 @@ fn sq(x: f32, y: f32) -> f32 {
 #[inline(never)]
 fn micro_kernel(a: [&[f32]; MR], b: [&[f32]; NR]) -> [f64; MR * NR] {
     let len = a[0].len();
-    debug_assert!(len % SUB == 0);
+    debug_assert!(len.is_multiple_of(SUB));
     let mut acc64 = [[0.0f64; LANES]; MR * NR];
     let mut acc = [[0.0f32; LANES]; MR * NR];
     let mut pending = 0;

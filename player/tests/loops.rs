@@ -158,7 +158,7 @@ fn impossible_lengths_exit_1_naming_the_nearest() {
     assert!(r.status.success(), "{}", text(&r.stderr));
     let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
     let got = j["length"].as_u64().unwrap();
-    assert!((23..=27).contains(&got) && got % 3 == 0, "{j}");
+    assert!((23..=27).contains(&got) && got.is_multiple_of(3), "{j}");
     assert_eq!(j["requested"], 25);
     // The trace may not overwrite the package; usage errors exit 2.
     let r = play(&["loop", s(&pkg), "--length", "24", "--trace", s(&pkg)]);

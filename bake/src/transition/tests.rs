@@ -340,7 +340,7 @@ fn periodic_sequence_leaps_at_period_multiples() {
     assert!(t.rows[n - 1]
         .targets
         .iter()
-        .all(|&j| (n - 1 - j as usize) % period == 0));
+        .all(|&j| (n - 1 - j as usize).is_multiple_of(period)));
     assert!(
         t.reachable_frames as usize >= n - 2,
         "{}",
