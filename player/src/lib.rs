@@ -42,6 +42,6 @@ pub use blend::BlendMode;
 pub use cloudloop_format::{ChannelInfo, Package, ReadMode};
 pub use error::PlayerError;
 pub use loops::{find_loop, find_loop_in, Loop, LoopError, LoopLeap, LoopReport};
-pub use player::{FrameView, Player, PlayerOptions, PlayerStats};
+pub use player::{FrameView, Player, PlayerOptions, PlayerStats, SourcePlane};
 pub use prefetch::{OwnedFrame, Prefetcher};
 pub use schedule::{Decision, FrameSpec, Schedule, ScheduleError};

@@ -49,6 +49,7 @@ use crate::blend::{self, BlendMode};
 use crate::error::PlayerError;
 use crate::schedule::{FrameSpec, Schedule, ScheduleError};
 use pool::{Engine, Pool};
+pub use produce::SourcePlane;
 use produce::{Place, Work};
 
 /// How a [`Player`] plays.

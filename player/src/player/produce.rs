@@ -24,9 +24,12 @@ pub(super) enum Place {
     Out,
 }
 
-/// A reusable decoded plane and its per-chunk decoders.
+/// One source frame's plane of one channel, undecoded and unblended: borrowed zero-copy from the
+/// map of a raw package, or decoded into this reusable buffer (with its per-chunk decoders).
+/// The player's own source buffers; public for renderers that blend on the GPU
+/// (`cloudloop-view --gpu-blend`) and so need both sources of a crossfade, not the blend.
 #[derive(Debug, Default)]
-pub(super) struct PlaneBuf {
+pub struct SourcePlane {
     pub(super) bytes: Vec<u8>,
     decoders: Vec<Decoder>,
 }
@@ -46,7 +49,7 @@ pub(super) struct Work {
     /// Decoded bytes of a full chunk, per channel.
     chunk_bytes: [usize; 2],
     /// [slot: a, b][channel].
-    pub(super) src: [[PlaneBuf; 2]; 2],
+    pub(super) src: [[SourcePlane; 2]; 2],
     pub(super) out: [Vec<u8>; 2],
     /// Exact 8-bit attenuation tables by k (w = k/m).
     exact: Vec<Option<ExactTable>>,
@@ -142,7 +145,7 @@ impl Work {
     fn load(&mut self, frames: [Option<u32>; 2]) -> Result<[[bool; 2]; 2], PlayerError> {
         let pkg: &Package = &self.pkg;
         let (par, crc, cb) = (self.parallel, self.check_raw_crc, self.chunk_bytes);
-        let load = |s: usize, c: usize, buf: &mut PlaneBuf| match frames[s] {
+        let load = |s: usize, c: usize, buf: &mut SourcePlane| match frames[s] {
             Some(f) => buf.load(pkg, f as usize, c, cb[c], par, crc),
             None => Ok(false),
         };
@@ -162,7 +165,37 @@ impl Work {
     }
 }
 
-impl PlaneBuf {
+impl SourcePlane {
+    /// An empty buffer (it grows to one plane on first use and is reused after).
+    pub fn new() -> SourcePlane {
+        SourcePlane::default()
+    }
+
+    /// The quantized plane of source frame `frame`, channel `channel` (0 density, 1
+    /// attenuation; layout as [`crate::FrameView::density`]): zero-copy from the map of a raw
+    /// plane (its chunks' CRC-32 checked first when `check_crc`), or decoded in parallel on the
+    /// global rayon pool into this buffer (decoding checks every chunk). `frame` and `channel`
+    /// must exist in `pkg`; a damaged chunk is an error naming the package.
+    pub fn read<'a>(
+        &'a mut self,
+        pkg: &'a Package,
+        frame: u32,
+        channel: usize,
+        check_crc: bool,
+    ) -> Result<&'a [u8], PlayerError> {
+        let meta = pkg.meta();
+        let chunk_bytes = meta.slice_voxels() as usize
+            * meta.chunk_slices as usize
+            * meta.channels[channel].bytes_per_voxel();
+        let f = frame as usize;
+        if self.load(pkg, f, channel, chunk_bytes, true, check_crc)? {
+            if let Some(bytes) = pkg.plane_bytes(f, channel) {
+                return Ok(bytes);
+            }
+        }
+        Ok(&self.bytes)
+    }
+
     fn load(
         &mut self,
         pkg: &Package,
