@@ -1,0 +1,151 @@
+//! The GPU context: instance, adapter, device and queue, with the optional features the
+//! renderer uses when the adapter has them (16-bit normalized textures, timestamp queries).
+
+use std::fmt::Write as _;
+
+use thiserror::Error;
+
+/// Errors of the GPU renderer.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum GpuError {
+    /// No adapter of the enabled backends exists (or none fits the request).
+    #[error(
+        "no GPU adapter found (backends tried: {backends}): no Vulkan/GL adapter: install \
+         mesa-vulkan-drivers for the CPU implementation (lavapipe), or a GPU driver{detail}"
+    )]
+    NoAdapter {
+        /// The backends that were enabled.
+        backends: String,
+        /// What wgpu said, with a leading separator, or empty.
+        detail: String,
+    },
+    /// The adapter exists but refused a device.
+    #[error("the GPU adapter {adapter} refused a device: {source}")]
+    Device {
+        /// Adapter name.
+        adapter: String,
+        /// The cause.
+        source: wgpu::RequestDeviceError,
+    },
+    /// The adapter cannot hold the volume or the image.
+    #[error("{0}")]
+    Limits(String),
+    /// A GPU operation failed (device lost, out of memory, readback failed).
+    #[error("GPU error: {0}")]
+    Failed(String),
+}
+
+/// An open GPU: everything the renderer needs to create resources and submit work.
+#[derive(Debug)]
+pub struct Gpu {
+    pub instance: wgpu::Instance,
+    pub adapter: wgpu::Adapter,
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    /// Whether `TEXTURE_FORMAT_16BIT_NORM` is on (R16Unorm textures; else R16Float).
+    pub norm16: bool,
+    /// Whether `TIMESTAMP_QUERY` is on (GPU ms per frame; else wall time).
+    pub timestamps: bool,
+}
+
+/// The instance descriptor: all backends of this build, overridden by wgpu's environment
+/// variables (`WGPU_BACKEND=vulkan`, `WGPU_ADAPTER_NAME`, ...).
+pub fn instance_descriptor() -> wgpu::InstanceDescriptor {
+    wgpu::InstanceDescriptor::new_without_display_handle_from_env()
+}
+
+impl Gpu {
+    /// Open the first adapter of `instance` (preferring a high-performance one) compatible
+    /// with `surface` when given, and a device with the optional features it offers.
+    pub fn open(
+        instance: wgpu::Instance,
+        backends: wgpu::Backends,
+        surface: Option<&wgpu::Surface<'_>>,
+    ) -> Result<Gpu, GpuError> {
+        let adapter =
+            pollster::block_on(
+                instance.request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::from_env()
+                        .unwrap_or(wgpu::PowerPreference::HighPerformance),
+                    force_fallback_adapter: false,
+                    compatible_surface: surface,
+                    apply_limit_buckets: false,
+                }),
+            )
+            .map_err(|e| GpuError::NoAdapter {
+                backends: backend_names(backends),
+                detail: format!(" ({e})"),
+            })?;
+        let available = adapter.features();
+        let wanted = wgpu::Features::TEXTURE_FORMAT_16BIT_NORM | wgpu::Features::TIMESTAMP_QUERY;
+        let features = available & wanted;
+        let info = adapter.get_info();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("cloudloop-view"),
+            required_features: features,
+            required_limits: adapter.limits(),
+            ..Default::default()
+        }))
+        .map_err(|source| GpuError::Device {
+            adapter: info.name.clone(),
+            source,
+        })?;
+        Ok(Gpu {
+            instance,
+            adapter,
+            device,
+            queue,
+            norm16: features.contains(wgpu::Features::TEXTURE_FORMAT_16BIT_NORM),
+            timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
+        })
+    }
+
+    /// Open a GPU for offscreen rendering, backends from [`instance_descriptor`].
+    pub fn headless() -> Result<Gpu, GpuError> {
+        let desc = instance_descriptor();
+        let backends = desc.backends;
+        Gpu::open(wgpu::Instance::new(desc), backends, None)
+    }
+
+    /// "name (backend, driver info)" of the adapter.
+    pub fn adapter_name(&self) -> String {
+        let i = self.adapter.get_info();
+        let mut s = format!("{} ({:?}", i.name, i.backend);
+        if !i.driver.is_empty() {
+            let _ = write!(s, ", {}", i.driver);
+        }
+        if !i.driver_info.is_empty() {
+            let _ = write!(s, " {}", i.driver_info);
+        }
+        s.push(')');
+        s
+    }
+
+    /// Wait for all submitted work.
+    pub fn wait(&self) -> Result<(), GpuError> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| GpuError::Failed(format!("waiting for the GPU: {e}")))
+    }
+}
+
+fn backend_names(b: wgpu::Backends) -> String {
+    let names: Vec<&str> = [
+        (wgpu::Backends::VULKAN, "Vulkan"),
+        (wgpu::Backends::GL, "GL"),
+        (wgpu::Backends::METAL, "Metal"),
+        (wgpu::Backends::DX12, "DX12"),
+        (wgpu::Backends::BROWSER_WEBGPU, "WebGPU"),
+    ]
+    .into_iter()
+    .filter(|(f, _)| b.contains(*f))
+    .map(|(_, n)| n)
+    .collect();
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
+    }
+}

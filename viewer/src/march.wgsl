@@ -1,0 +1,268 @@
+// cloudloop-view: the GPU ray marcher (compute), the GPU port of cloudloop-preview's
+// `march.rs`. Same index-space conventions: voxel (x, y, z) has its centre at (x, y, z), density
+// is trilinear between centres and 0 outside the grid (the density textures carry one voxel of
+// zeros on every side, so texel v + 1 holds voxel v), the attenuation is trilinear and clamped to
+// the edge voxels (an unpadded texture with clamp-to-edge addressing). Step lengths, the
+// extinction K and the sun direction are in index units.
+//
+// A crossfade (--gpu-blend) binds two frames: a and b with the weight w of a. Density is blended
+// by eq. 2, the attenuation by eq. 6 (linear) or eq. 5 (exact), per sample, after the hardware
+// trilinear filter. Without a crossfade, b is a and w = 1.
+
+struct Params {
+    // Eye in index space (xyz).
+    eye: vec4<f32>,
+    // World-space camera basis; right and up are scaled to the image-plane half extents.
+    forward: vec4<f32>,
+    right: vec4<f32>,
+    up: vec4<f32>,
+    // 1 / voxel size (world -> index).
+    inv_vs: vec4<f32>,
+    // Grid dims as floats (xyz).
+    dims: vec4<f32>,
+    // Unit vector toward the sun, index space.
+    sun: vec4<f32>,
+    sun_color: vec4<f32>,
+    ambient: vec4<f32>,
+    sky_top: vec4<f32>,
+    sky_horizon: vec4<f32>,
+    // Bricks per axis (xyz).
+    bdims: vec4<u32>,
+    // Image width, height.
+    size: vec2<u32>,
+    extinction: f32,
+    albedo: f32,
+    hg_g: f32,
+    step: f32,
+    exposure: f32,
+    // Weight of frame a (1: no crossfade).
+    w: f32,
+    // Texture value -> density / attenuation (q_max * scale for unorm textures).
+    density_scale: f32,
+    attenuation_scale: f32,
+    // 1: eq. 5 (exact) attenuation blend, 0: eq. 6 (linear).
+    exact_blend: u32,
+    _pad: u32,
+};
+
+const BRICK: f32 = 8.0;
+const MIN_TRANSMITTANCE: f32 = 1e-3;
+const PI: f32 = 3.14159265358979;
+
+@group(0) @binding(0) var<uniform> P: Params;
+@group(0) @binding(1) var density_a: texture_3d<f32>;
+@group(0) @binding(2) var density_b: texture_3d<f32>;
+@group(0) @binding(3) var atten_a: texture_3d<f32>;
+@group(0) @binding(4) var atten_b: texture_3d<f32>;
+@group(0) @binding(5) var lin: sampler;
+@group(0) @binding(6) var<storage, read_write> bricks: array<f32>;
+@group(0) @binding(7) var image: texture_storage_2d<rgba8unorm, write>;
+
+// eq. 2: the crossfaded density w·V_a + (1-w)·V_b.
+fn crossfade(w: f32, va: f32, vb: f32) -> f32 {
+    return w * va + (1.0 - w) * vb;
+}
+
+// eq. 6 read as the linear blend w·L_a + (1-w)·L_b (see cloudloop_player::blend), or, with
+// exact_blend, eq. 5: L_a^w · L_b^(1-w).
+fn attenuation_blend(w: f32, la: f32, lb: f32) -> f32 {
+    if P.exact_blend == 0u || w >= 1.0 {
+        return crossfade(w, la, lb);
+    }
+    if w <= 0.0 {
+        return lb;
+    }
+    if la <= 0.0 || lb <= 0.0 {
+        return 0.0;
+    }
+    return exp2(w * log2(la) + (1.0 - w) * log2(lb));
+}
+
+fn density_at(p: vec3<f32>) -> f32 {
+    let uv = (p + vec3<f32>(1.5)) / (P.dims.xyz + vec3<f32>(2.0));
+    let a = textureSampleLevel(density_a, lin, uv, 0.0).r;
+    if P.w >= 1.0 {
+        return max(a * P.density_scale, 0.0);
+    }
+    let b = textureSampleLevel(density_b, lin, uv, 0.0).r;
+    return max(crossfade(P.w, a, b) * P.density_scale, 0.0);
+}
+
+fn light_at(p: vec3<f32>) -> f32 {
+    let uv = (p + vec3<f32>(0.5)) / P.dims.xyz;
+    let a = textureSampleLevel(atten_a, lin, uv, 0.0).r * P.attenuation_scale;
+    if P.w >= 1.0 {
+        return a;
+    }
+    let b = textureSampleLevel(atten_b, lin, uv, 0.0).r * P.attenuation_scale;
+    return attenuation_blend(P.w, a, b);
+}
+
+// Henyey–Greenstein phase function (1 - g²) / (4π (1 + g² - 2 g cos θ)^{3/2}), as
+// cloudloop_preview::phase_hg.
+fn phase_hg(cos_theta: f32, g: f32) -> f32 {
+    let denom = max(1.0 + g * g - 2.0 * g * cos_theta, 1e-12);
+    return (1.0 - g * g) / (4.0 * PI * denom * sqrt(denom));
+}
+
+// The background, as RenderSettings::sky: horizon + (top - horizon) · sqrt(max(d_z, 0)).
+fn sky(dir_world: vec3<f32>) -> vec3<f32> {
+    let h = sqrt(max(dir_world.z, 0.0));
+    return P.sky_horizon.xyz + (P.sky_top.xyz - P.sky_horizon.xyz) * h;
+}
+
+struct Shade {
+    color: vec3<f32>,
+    trans: f32,
+};
+
+// THE lighting model, term by term the sample update of the CPU renderer's camera march
+// (cloudloop-preview `Kernel::pixel`): single scattering of sunlight with the precomputed
+// attenuation L (eq. 3), HG phase, unshadowed ambient.
+//   a = 1 - exp(-K ρ Δ)
+//   C += T · a · albedo · (sun_color · phase · L + ambient)
+//   T *= 1 - a
+fn shade_sample(s: Shade, rho: f32, l: f32, sun_phase: vec3<f32>) -> Shade {
+    let a = 1.0 - exp(-P.extinction * rho * P.step);
+    var out: Shade;
+    out.color = s.color + (sun_phase * l + P.ambient.xyz) * (s.trans * a * P.albedo);
+    out.trans = s.trans * (1.0 - a);
+    return out;
+}
+
+fn safe_inv(v: f32) -> f32 {
+    if v == 0.0 {
+        return 1e30;
+    }
+    return 1.0 / v;
+}
+
+// grid::ray_box: the slab clip of o + t d, t >= 0, to [lo, hi]; x > y when missed.
+fn ray_box(o: vec3<f32>, d: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> vec2<f32> {
+    var t0 = 0.0;
+    var t1 = 1e30;
+    for (var k = 0; k < 3; k++) {
+        if abs(d[k]) < 1e-12 {
+            if o[k] < lo[k] || o[k] > hi[k] {
+                return vec2<f32>(1.0, 0.0);
+            }
+            continue;
+        }
+        let inv = 1.0 / d[k];
+        let a = (lo[k] - o[k]) * inv;
+        let b = (hi[k] - o[k]) * inv;
+        t0 = max(t0, min(a, b));
+        t1 = min(t1, max(a, b));
+        if t0 > t1 {
+            return vec2<f32>(1.0, 0.0);
+        }
+    }
+    return vec2<f32>(t0, t1);
+}
+
+fn brick_of(p: vec3<f32>) -> vec3<u32> {
+    let f = max((p + vec3<f32>(1.0)) / BRICK, vec3<f32>(0.0));
+    return min(vec3<u32>(f), P.bdims.xyz - vec3<u32>(1u));
+}
+
+fn brick_value(b: vec3<u32>) -> f32 {
+    return bricks[b.x + P.bdims.x * (b.y + P.bdims.y * b.z)];
+}
+
+// linear_to_srgb8 without the final rounding (the rgba8unorm store rounds to nearest).
+fn linear_to_srgb(v: f32) -> f32 {
+    let c = clamp(v, 0.0, 1.0);
+    if c <= 0.0031308 {
+        return 12.92 * c;
+    }
+    return 1.055 * pow(c, 1.0 / 2.4) - 0.055;
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn march(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x >= P.size.x || id.y >= P.size.y {
+        return;
+    }
+    let x = 2.0 * (f32(id.x) + 0.5) / f32(P.size.x) - 1.0;
+    let y = 1.0 - 2.0 * (f32(id.y) + 0.5) / f32(P.size.y);
+    let dir_world = normalize(P.forward.xyz + P.right.xyz * x + P.up.xyz * y);
+    let background = sky(dir_world);
+    let d = normalize(dir_world * P.inv_vs.xyz);
+    let o = P.eye.xyz;
+    let span = ray_box(o, d, vec3<f32>(-1.0), P.dims.xyz);
+    var s: Shade;
+    s.color = vec3<f32>(0.0);
+    s.trans = 1.0;
+    if span.x <= span.y {
+        let sun_phase = P.sun_color.xyz * phase_hg(dot(d, P.sun.xyz), P.hg_g);
+        let inv_d = vec3<f32>(safe_inv(d.x), safe_inv(d.y), safe_inv(d.z));
+        let step = P.step;
+        var k = 0.0;
+        loop {
+            let t = span.x + (k + 0.5) * step;
+            if t >= span.y {
+                break;
+            }
+            let p = o + d * t;
+            let b = brick_of(p);
+            if brick_value(b) <= 0.0 {
+                // Empty-space skipping: leave the brick (as the CPU march does).
+                var exit = 1e30;
+                for (var a = 0; a < 3; a++) {
+                    let lo = -1.0 + BRICK * f32(b[a]);
+                    if d[a] > 0.0 {
+                        exit = min(exit, (lo + BRICK - o[a]) * inv_d[a]);
+                    } else if d[a] < 0.0 {
+                        exit = min(exit, (lo - o[a]) * inv_d[a]);
+                    }
+                }
+                if exit >= 1e29 {
+                    break;
+                }
+                let next = floor((exit - span.x) / step - 0.5) + 1.0;
+                k = select(k + 1.0, next, next > k);
+                continue;
+            }
+            let rho = density_at(p);
+            if rho > 0.0 {
+                s = shade_sample(s, rho, light_at(p), sun_phase);
+                // Early ray termination.
+                if s.trans < MIN_TRANSMITTANCE {
+                    break;
+                }
+            }
+            k += 1.0;
+        }
+    }
+    let c = (s.color + background * s.trans) * P.exposure;
+    let srgb = vec4<f32>(linear_to_srgb(c.x), linear_to_srgb(c.y), linear_to_srgb(c.z), 1.0);
+    textureStore(image, vec2<i32>(id.xy), srgb);
+}
+
+// The per-brick maximum of the (crossfaded) density, as cloudloop-preview's BrickMap: brick b
+// covers voxels 8b - 1 ..= 8b + 7 (clamped to the grid), i.e. texels 8b ..= 8b + 8 of the padded
+// texture. One invocation per brick.
+@compute @workgroup_size(4, 4, 4)
+fn build_bricks(@builtin(global_invocation_id) id: vec3<u32>) {
+    if any(id >= P.bdims.xyz) {
+        return;
+    }
+    let last = vec3<i32>(P.dims.xyz);
+    let lo = vec3<i32>(id) * 8;
+    let hi = min(lo + vec3<i32>(8), last);
+    var m = 0.0;
+    for (var z = max(lo.z, 1); z <= hi.z; z++) {
+        for (var y = max(lo.y, 1); y <= hi.y; y++) {
+            for (var x = max(lo.x, 1); x <= hi.x; x++) {
+                let c = vec3<i32>(x, y, z);
+                let a = textureLoad(density_a, c, 0).r;
+                var v = a;
+                if P.w < 1.0 {
+                    v = crossfade(P.w, a, textureLoad(density_b, c, 0).r);
+                }
+                m = max(m, v);
+            }
+        }
+    }
+    bricks[id.x + P.bdims.x * (id.y + P.bdims.y * id.z)] = m * P.density_scale;
+}

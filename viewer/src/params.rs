@@ -1,0 +1,167 @@
+//! The uniform block of the marcher (`Params` in `march.wgsl`), built from the CPU renderer's
+//! own [`RenderSettings`] and [`Camera`], so both renderers light and frame a volume the same
+//! way.
+
+use bytemuck::{Pod, Zeroable};
+use cloudloop_player::BlendMode;
+use cloudloop_preview::{Camera, RenderSettings, BRICK};
+use glam::{DVec3, Vec3};
+
+use crate::gpu::GpuError;
+
+/// `Params` of `march.wgsl`, std140-compatible (every vector 16 bytes, 240 bytes in all).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct Params {
+    pub eye: [f32; 4],
+    pub forward: [f32; 4],
+    pub right: [f32; 4],
+    pub up: [f32; 4],
+    pub inv_vs: [f32; 4],
+    pub dims: [f32; 4],
+    pub sun: [f32; 4],
+    pub sun_color: [f32; 4],
+    pub ambient: [f32; 4],
+    pub sky_top: [f32; 4],
+    pub sky_horizon: [f32; 4],
+    pub bdims: [u32; 4],
+    pub size: [u32; 2],
+    pub extinction: f32,
+    pub albedo: f32,
+    pub hg_g: f32,
+    pub step: f32,
+    pub exposure: f32,
+    pub w: f32,
+    pub density_scale: f32,
+    pub attenuation_scale: f32,
+    pub exact_blend: u32,
+    pub _pad: u32,
+}
+
+fn v4(v: Vec3) -> [f32; 4] {
+    [v.x, v.y, v.z, 0.0]
+}
+
+fn c4(c: [f32; 3]) -> [f32; 4] {
+    [c[0], c[1], c[2], 0.0]
+}
+
+/// Bricks per axis of a grid: `ceil((n + 1) / BRICK)`, as `cloudloop_preview::BrickMap`.
+pub fn brick_dims(dims: [usize; 3]) -> [usize; 3] {
+    dims.map(|n| (n + 1).div_ceil(BRICK))
+}
+
+impl Params {
+    /// The uniform block for a `dims` grid of `voxel_size` seen by `camera` under `settings`
+    /// (image size, step, optics: the fields of [`RenderSettings`]); the camera basis is the
+    /// CPU renderer's (forward from eye to target, right = forward × up, the image plane scaled
+    /// by `tan(fov/2)` and the aspect ratio). The frame weight and texture scales are set per
+    /// frame by the renderer.
+    pub fn new(
+        dims: [usize; 3],
+        voxel_size: [f64; 3],
+        camera: &Camera,
+        settings: &RenderSettings,
+        blend: BlendMode,
+    ) -> Result<Params, GpuError> {
+        let bad = |m: String| Err(GpuError::Limits(m));
+        cloudloop_preview::check_image_size(settings.width, settings.height)
+            .map_err(|e| GpuError::Limits(e.to_string()))?;
+        if !(settings.step.is_finite() && settings.step >= 0.01) {
+            return bad(format!("step {} must be a number >= 0.01", settings.step));
+        }
+        let eye = Vec3::from_array(camera.eye);
+        let target = Vec3::from_array(camera.target);
+        let up = Vec3::from_array(camera.up);
+        if !(eye.is_finite() && target.is_finite() && up.is_finite()) || eye == target {
+            return bad(format!(
+                "invalid camera {camera:?}: not finite, or eye equals target"
+            ));
+        }
+        if !(camera.fov_y_deg > 0.1 && camera.fov_y_deg < 179.0) {
+            return bad(format!(
+                "field of view {} must be in (0.1, 179) degrees",
+                camera.fov_y_deg
+            ));
+        }
+        let forward = (target.as_dvec3() - eye.as_dvec3())
+            .normalize_or_zero()
+            .as_vec3();
+        let right = forward.cross(up).normalize_or_zero();
+        if right == Vec3::ZERO {
+            return bad(format!(
+                "invalid camera {camera:?}: up is parallel to the view direction (or zero)"
+            ));
+        }
+        let vs = DVec3::from_array(voxel_size).as_vec3();
+        if !(vs.is_finite() && vs.min_element() > 0.0) {
+            return bad(format!("voxel size {voxel_size:?} must be finite and > 0"));
+        }
+        let sun = Vec3::from_array(settings.sun_direction).normalize_or_zero();
+        if sun == Vec3::ZERO || !sun.is_finite() {
+            return bad(format!(
+                "sun direction {:?} must be finite and nonzero",
+                settings.sun_direction
+            ));
+        }
+        let tan_half = (0.5 * camera.fov_y_deg.to_radians()).tan();
+        let aspect = settings.width as f32 / settings.height as f32;
+        let bd = brick_dims(dims);
+        Ok(Params {
+            eye: v4(eye / vs),
+            forward: v4(forward),
+            right: v4(right * tan_half * aspect),
+            up: v4(right.cross(forward) * tan_half),
+            inv_vs: v4(Vec3::ONE / vs),
+            dims: [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0],
+            sun: v4(sun),
+            sun_color: c4(settings.sun_color),
+            ambient: c4(settings.ambient),
+            sky_top: c4(settings.sky_top),
+            sky_horizon: c4(settings.sky_horizon),
+            bdims: [bd[0] as u32, bd[1] as u32, bd[2] as u32, 0],
+            size: [settings.width as u32, settings.height as u32],
+            extinction: settings.extinction,
+            albedo: settings.albedo,
+            hg_g: settings.hg_g,
+            step: settings.step,
+            exposure: settings.exposure,
+            w: 1.0,
+            density_scale: 1.0,
+            attenuation_scale: 1.0,
+            exact_blend: u32::from(blend == BlendMode::Exact),
+            _pad: 0,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_matches_the_wgsl_struct() {
+        // 11 vec4 + vec4<u32> + vec2<u32> + 10 scalars = 240 bytes, a multiple of 16.
+        assert_eq!(std::mem::size_of::<Params>(), 240);
+        assert_eq!(std::mem::offset_of!(Params, size), 192);
+        assert_eq!(std::mem::offset_of!(Params, extinction), 200);
+    }
+
+    #[test]
+    fn brick_dims_cover_the_support() {
+        assert_eq!(brick_dims([7, 8, 15]), [1, 2, 2]);
+        assert_eq!(brick_dims([53, 53, 80]), [7, 7, 11]);
+    }
+
+    #[test]
+    fn degenerate_cameras_are_refused() {
+        let s = RenderSettings::default();
+        let mut c = Camera::framing([8, 8, 8], [1.0; 3]);
+        assert!(Params::new([8; 3], [1.0; 3], &c, &s, BlendMode::Linear).is_ok());
+        c.up = [0.0, 0.0, 0.0];
+        assert!(Params::new([8; 3], [1.0; 3], &c, &s, BlendMode::Linear).is_err());
+        let mut c = Camera::framing([8, 8, 8], [1.0; 3]);
+        c.fov_y_deg = 0.0;
+        assert!(Params::new([8; 3], [1.0; 3], &c, &s, BlendMode::Linear).is_err());
+    }
+}
