@@ -81,6 +81,18 @@ const DEPENDENCY_RULES: &[DepRule] = &[
         ],
         why: "libcloudloop, linked into engines, is the lean player and nothing else",
     },
+    DepRule {
+        package: "cloudloop-view",
+        features: Features::All,
+        forbidden: &[
+            "cloudloop-bake",
+            "cloudloop-synth",
+            "cloudloop-vdbout",
+            "vdb-rs",
+        ],
+        why: "the GPU viewer is runtime: it plays packages through the player library, never \
+              bakes them",
+    },
 ];
 
 /// Every file of non-test code that contains `unsafe`: (path from the repository root, number

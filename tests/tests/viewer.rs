@@ -1,0 +1,295 @@
+//! The GPU viewer (`cloudloop-view`) on Mesa's CPU Vulkan driver (lavapipe), no GPU needed:
+//! headless frames against the CPU preview renderer (the library, same frame, camera and
+//! lighting), GPU crossfades against CPU-blended ones, the no-adapter error, and the window
+//! under Xvfb.
+//!
+//! Needs a Vulkan driver (Debian `mesa-vulkan-drivers`) and, for the window, `xvfb-run`
+//! (`xvfb`): `.ci/run` installs both; without them these tests fail, naming what is missing.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use cloudloop_player::{Player, PlayerOptions};
+use cloudloop_preview::{Camera, Lighting, RenderSettings};
+use cloudloop_tests::*;
+
+const SEED: u64 = 5;
+const START: u32 = 20;
+const SIZE: (usize, usize) = (128, 96);
+
+fn read_png(path: &Path) -> (u32, u32, Vec<u8>) {
+    let dec = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    ));
+    let mut r = dec.read_info().unwrap();
+    let mut buf = vec![0; r.output_buffer_size()];
+    let info = r.next_frame(&mut buf).unwrap();
+    buf.truncate(info.buffer_size());
+    (info.width, info.height, buf)
+}
+
+fn bake(dir: &Path, bits: &str) -> PathBuf {
+    let pkg = dir.join(format!("steady{bits}.cloudloop"));
+    let s = sample("mantaflow-steady");
+    run_ok(
+        "cloudloop-bake",
+        &[
+            s.to_str().unwrap(),
+            "-o",
+            pkg.to_str().unwrap(),
+            "--quiet",
+            "--bits",
+            bits,
+        ],
+    );
+    pkg
+}
+
+fn view(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(bin("cloudloop-view"));
+    c.args(args);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().expect("cannot run cloudloop-view")
+}
+
+/// Headless frames `0..frames` of `pkg` into `out`; returns stderr.
+fn headless(pkg: &Path, out: &Path, frames: u64, extra: &[&str]) -> String {
+    headless_seed(pkg, out, frames, SEED, extra)
+}
+
+fn headless_seed(pkg: &Path, out: &Path, frames: u64, seed: u64, extra: &[&str]) -> String {
+    let (w, h) = SIZE;
+    let (frames, seed, start, size) = (
+        frames.to_string(),
+        seed.to_string(),
+        START.to_string(),
+        format!("{w}x{h}"),
+    );
+    let mut args = vec![
+        pkg.to_str().unwrap(),
+        "--headless",
+        "--frames",
+        &frames,
+        "--seed",
+        &seed,
+        "--start",
+        &start,
+        "--size",
+        &size,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    let o = view(&args, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(
+        o.status.success(),
+        "cloudloop-view {args:?} failed (a Vulkan driver is needed: Debian mesa-vulkan-drivers):\n{stderr}"
+    );
+    assert!(stderr.contains("adapter: "), "{stderr}");
+    assert!(stderr.contains("ms/frame"), "{stderr}");
+    stderr
+}
+
+/// The CPU preview renderer's image of output frame `l` of the same walk, with the settings
+/// `cloudloop-play render` uses (the package's sun and extinction, default optics, 3/4 view).
+fn cpu_frames(pkg: &Path, frames: u64) -> Vec<Vec<u8>> {
+    let opts = PlayerOptions {
+        seed: SEED,
+        start: START,
+        ..PlayerOptions::default()
+    };
+    let mut player = Player::open_with(pkg, opts).unwrap();
+    let meta = player.package().meta().clone();
+    let dims = player.dims();
+    let camera = Camera::framing(dims, meta.voxel_size);
+    let settings = RenderSettings {
+        width: SIZE.0,
+        height: SIZE.1,
+        sun_direction: meta.sun_direction,
+        extinction: meta.extinction,
+        ..RenderSettings::default()
+    };
+    let n: usize = dims.iter().product();
+    let (mut d, mut a) = (vec![0f32; n], vec![0f32; n]);
+    (0..frames)
+        .map(|_| {
+            let f = player.next_frame().unwrap();
+            f.density_f32(&mut d).unwrap();
+            f.attenuation_f32(&mut a).unwrap();
+            let mut rgb = vec![0u8; SIZE.0 * SIZE.1 * 3];
+            cloudloop_preview::render(
+                &d,
+                dims,
+                meta.voxel_size,
+                &camera,
+                Lighting::Precomputed(&a),
+                &settings,
+                &mut rgb,
+            )
+            .unwrap();
+            rgb
+        })
+        .collect()
+}
+
+fn frame(dir: &Path, l: u64) -> Vec<u8> {
+    let (w, h, rgb) = read_png(&dir.join(format!("frame_{l:06}.png")));
+    assert_eq!((w as usize, h as usize), SIZE);
+    rgb
+}
+
+fn not_flat(rgb: &[u8]) {
+    let (lo, hi) = rgb
+        .iter()
+        .fold((255u8, 0u8), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    assert!(hi - lo > 40, "flat image: the cloud is not visible");
+}
+
+#[test]
+fn gpu_frames_match_the_cpu_preview_renderer() {
+    let dir = tempdir();
+    for bits in ["8", "16"] {
+        let pkg = bake(dir.path(), bits);
+        let out = dir.path().join(format!("gpu{bits}"));
+        headless(&pkg, &out, 3, &[]);
+        for (l, cpu) in cpu_frames(&pkg, 3).iter().enumerate() {
+            let gpu = frame(&out, l as u64);
+            not_flat(&gpu);
+            let q = cloudloop_preview::psnr(&gpu, cpu).unwrap();
+            eprintln!("{bits}-bit frame {l}: GPU vs CPU renderer {q:.1} dB");
+            assert!(q >= 35.0, "{bits}-bit frame {l}: GPU vs CPU PSNR {q:.1} dB");
+        }
+    }
+}
+
+#[test]
+fn gpu_crossfades_match_cpu_blended_frames() {
+    let dir = tempdir();
+    let pkg = bake(dir.path(), "8");
+    // The first seed whose walk crossfades within the first frames (a leap every ~24 frames on
+    // average in this sample).
+    let frames = 16u64;
+    let crossfades = |seed: u64| -> Vec<u64> {
+        let opts = PlayerOptions {
+            seed,
+            start: START,
+            ..PlayerOptions::default()
+        };
+        let mut player = Player::open_with(&pkg, opts).unwrap();
+        (0..frames)
+            .filter_map(|_| {
+                let s = player.next_frame().unwrap().spec;
+                s.is_crossfade().then_some(s.frame)
+            })
+            .collect()
+    };
+    let (seed, fades) = (0..200)
+        .map(|seed| (seed, crossfades(seed)))
+        .find(|(_, f)| f.len() >= 2)
+        .expect("no seed crossfades within 16 frames");
+    for blend in ["linear", "exact"] {
+        let cpu = dir.path().join(format!("cpu-{blend}"));
+        let gpu = dir.path().join(format!("gpu-{blend}"));
+        headless_seed(&pkg, &cpu, frames, seed, &["--blend", blend]);
+        let s = headless_seed(&pkg, &gpu, frames, seed, &["--blend", blend, "--gpu-blend"]);
+        assert!(s.contains("GPU blend"), "{s}");
+        for &l in &fades {
+            let (a, b) = (frame(&cpu, l), frame(&gpu, l));
+            not_flat(&b);
+            let q = cloudloop_preview::psnr(&a, &b).unwrap();
+            eprintln!("{blend} crossfade frame {l}: GPU vs CPU blend {q:.1} dB");
+            assert!(
+                q >= 40.0,
+                "{blend} crossfade frame {l}: GPU vs CPU blend PSNR {q:.1} dB"
+            );
+        }
+        // Plain frames are the same source either way.
+        let plain = (0..frames).find(|l| !fades.contains(l)).unwrap();
+        let q = cloudloop_preview::psnr(&frame(&cpu, plain), &frame(&gpu, plain)).unwrap();
+        assert!(q >= 50.0, "plain frame {plain}: {q:.1} dB");
+    }
+}
+
+#[test]
+fn no_adapter_is_a_clear_error() {
+    let dir = tempdir();
+    let pkg = bake(dir.path(), "8");
+    let out = dir.path().join("never");
+    let o = view(
+        &[
+            pkg.to_str().unwrap(),
+            "--headless",
+            "--frames",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &[
+            // The Vulkan loader finds no driver, and wgpu tries no other backend.
+            ("VK_ICD_FILENAMES", "/nonexistent/icd.json"),
+            ("VK_DRIVER_FILES", "/nonexistent/icd.json"),
+            ("WGPU_BACKEND", "vulkan"),
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.starts_with("cloudloop-view: error: "), "{stderr}");
+    assert!(stderr.contains("no Vulkan/GL adapter"), "{stderr}");
+    assert!(stderr.contains("mesa-vulkan-drivers"), "{stderr}");
+    assert!(!out.join("frame_000000.png").exists());
+}
+
+#[test]
+fn bad_arguments_are_clear_errors() {
+    let dir = tempdir();
+    let missing = dir.path().join("missing.cloudloop");
+    let o = view(&[missing.to_str().unwrap(), "--headless"], &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("missing.cloudloop"), "{stderr}");
+    let pkg = bake(dir.path(), "8");
+    for (args, needle) in [
+        (&["--headless", "--frames", "0"][..], "--frames"),
+        (&["--headless", "--size", "0x10"][..], "--size"),
+        (&["--exit-after", "0"][..], "--exit-after"),
+    ] {
+        let mut all = vec![pkg.to_str().unwrap()];
+        all.extend(args);
+        let o = view(&all, &[]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}
+
+#[test]
+fn window_renders_frames_under_xvfb() {
+    let dir = tempdir();
+    let pkg = bake(dir.path(), "8");
+    let o = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 320x240x24"])
+        .arg(bin("cloudloop-view"))
+        .args([
+            pkg.to_str().unwrap(),
+            "--size",
+            "128x128",
+            "--exit-after",
+            "2",
+        ])
+        .output()
+        .expect("cannot run xvfb-run: install Debian xvfb");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    let frames: u64 = stderr
+        .lines()
+        .find_map(|l| l.strip_prefix("window: "))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no frame count in:\n{stderr}"));
+    assert!(frames > 0, "{stderr}");
+}
