@@ -49,10 +49,20 @@ pub struct Gpu {
     pub timestamps: bool,
 }
 
-/// The instance descriptor: all backends of this build, overridden by wgpu's environment
-/// variables (`WGPU_BACKEND=vulkan`, `WGPU_ADAPTER_NAME`, ...).
-pub fn instance_descriptor() -> wgpu::InstanceDescriptor {
-    wgpu::InstanceDescriptor::new_without_display_handle_from_env()
+/// The backends to try, in order: `WGPU_BACKEND` alone when set (e.g. `vulkan`, `gl`), else the
+/// primary ones (Vulkan, Metal, DX12) and then GL, so a machine with Vulkan never probes GL.
+pub fn backend_choices() -> Vec<wgpu::Backends> {
+    match wgpu::Backends::from_env() {
+        Some(b) => vec![b],
+        None => vec![wgpu::Backends::PRIMARY, wgpu::Backends::SECONDARY],
+    }
+}
+
+/// An instance of `backends`, the other options from wgpu's environment variables.
+pub fn instance(backends: wgpu::Backends) -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    desc.backends = backends;
+    wgpu::Instance::new(desc)
 }
 
 impl Gpu {
@@ -101,11 +111,34 @@ impl Gpu {
         })
     }
 
-    /// Open a GPU for offscreen rendering, backends from [`instance_descriptor`].
+    /// Open a GPU through the first of [`backend_choices`] that has an adapter; `surface`
+    /// makes the surface (of a window) the adapter must be able to present to, per instance.
+    /// The error of the last choice when none has one.
+    pub fn open_first<S>(
+        mut surface: impl FnMut(&wgpu::Instance) -> Result<S, GpuError>,
+    ) -> Result<(Gpu, S), GpuError>
+    where
+        S: AsSurface,
+    {
+        let mut last = None;
+        for backends in backend_choices() {
+            let inst = instance(backends);
+            let s = surface(&inst)?;
+            match Gpu::open(inst, backends, s.surface()) {
+                Ok(gpu) => return Ok((gpu, s)),
+                Err(e @ GpuError::NoAdapter { .. }) => last = Some(e),
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last.unwrap_or_else(|| GpuError::NoAdapter {
+            backends: "none".into(),
+            detail: String::new(),
+        }))
+    }
+
+    /// Open a GPU for offscreen rendering ([`Gpu::open_first`], no surface).
     pub fn headless() -> Result<Gpu, GpuError> {
-        let desc = instance_descriptor();
-        let backends = desc.backends;
-        Gpu::open(wgpu::Instance::new(desc), backends, None)
+        Gpu::open_first(|_| Ok(())).map(|(gpu, ())| gpu)
     }
 
     /// "name (backend, driver info)" of the adapter.
@@ -128,6 +161,24 @@ impl Gpu {
             .poll(wgpu::PollType::wait_indefinitely())
             .map(|_| ())
             .map_err(|e| GpuError::Failed(format!("waiting for the GPU: {e}")))
+    }
+}
+
+/// What [`Gpu::open_first`] may create per instance: a window's surface, or nothing.
+pub trait AsSurface {
+    /// The surface the adapter must present to, if any.
+    fn surface(&self) -> Option<&wgpu::Surface<'static>>;
+}
+
+impl AsSurface for () {
+    fn surface(&self) -> Option<&wgpu::Surface<'static>> {
+        None
+    }
+}
+
+impl AsSurface for wgpu::Surface<'static> {
+    fn surface(&self) -> Option<&wgpu::Surface<'static>> {
+        Some(self)
     }
 }
 

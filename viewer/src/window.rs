@@ -18,7 +18,7 @@ use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
 use crate::frames::Frames;
-use crate::gpu::{instance_descriptor, Gpu};
+use crate::gpu::{Gpu, GpuError};
 use crate::params::Params;
 use crate::renderer::Renderer;
 
@@ -128,13 +128,11 @@ impl App {
             .with_title("cloudloop-view")
             .with_inner_size(winit::dpi::PhysicalSize::new(w as u32, h as u32));
         let window = Arc::new(el.create_window(attrs).context("cannot open a window")?);
-        let desc = instance_descriptor();
-        let backends = desc.backends;
-        let instance = wgpu::Instance::new(desc);
-        let surface = instance
-            .create_surface(window.clone())
-            .context("cannot create a GPU surface for the window")?;
-        let gpu = Gpu::open(instance, backends, Some(&surface))?;
+        let (gpu, surface) = Gpu::open_first(|instance| {
+            instance.create_surface(window.clone()).map_err(|e| {
+                GpuError::Failed(format!("cannot create a GPU surface for the window: {e}"))
+            })
+        })?;
         let size = window.inner_size();
         let caps = surface.get_capabilities(&gpu.adapter);
         let format = caps
