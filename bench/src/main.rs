@@ -15,6 +15,7 @@ mod render;
 mod report;
 mod stages;
 mod synthetic;
+mod viewer;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -48,6 +49,8 @@ pub struct Config {
     pub distance_reps: usize,
     /// `--only build-step`: the workload and the build-step section alone.
     pub only_build_step: bool,
+    /// `--only viewer`: the GPU viewer section alone (it makes its own inputs).
+    pub only_viewer: bool,
 }
 
 impl Config {
@@ -65,6 +68,7 @@ impl Config {
             scale_frames: 16,
             distance_reps: 3,
             only_build_step: false,
+            only_viewer: false,
         }
     }
     fn full() -> Config {
@@ -81,6 +85,7 @@ impl Config {
             scale_frames: 32,
             distance_reps: 2,
             only_build_step: false,
+            only_viewer: false,
         }
     }
 }
@@ -92,10 +97,11 @@ fn samples_dir() -> Option<PathBuf> {
         .find(|p| p.join("mantaflow-steady").is_dir())
 }
 
-const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-step]
+const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-step | --only viewer]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
+  --only viewer  the GPU viewer (cloudloop-view --headless) against the CPU renderer only
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -127,8 +133,11 @@ fn main() -> ExitCode {
     match only.as_deref() {
         None => {}
         Some("build-step") => cfg.only_build_step = true,
+        Some("viewer") => cfg.only_viewer = true,
         Some(other) => {
-            eprintln!("cloudloop-bench: --only {other:?}: the only section is build-step\n{USAGE}");
+            eprintln!(
+                "cloudloop-bench: --only {other:?}: the sections are build-step and viewer\n{USAGE}"
+            );
             return ExitCode::from(2);
         }
     }
@@ -174,9 +183,20 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     r.out(&m.describe());
     r.row("load average at start (1/5/15 min)", machine::loadavg());
 
+    if cfg.only_viewer {
+        r.section(&format!(
+            "viewer: cloudloop-view --headless vs the CPU preview renderer ({} threads)",
+            rayon::current_num_threads()
+        ));
+        viewer::run(&mut r, &bins.bake, tmp.path(), samples_dir().as_deref())?;
+        if let Some(e) = r.take_write_error() {
+            return Err(e);
+        }
+        return Ok(());
+    }
     let lim = stages::limits(&mut r, cfg);
 
-    let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
+    let mut ctx = stages::Ctx::new(cfg, bins.clone(), tmp.path().to_path_buf(), lim);
     ctx.workload(&mut r)?;
     if cfg.only_build_step {
         ctx.write_workload(&mut r)?;
@@ -199,6 +219,8 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     ctx.blend(&mut r)?;
     ctx.loops(&mut r)?;
     ctx.render(&mut r, samples.as_deref())?;
+    r.section("viewer: cloudloop-view --headless vs the CPU preview renderer");
+    viewer::run(&mut r, &bins.bake, tmp.path(), samples.as_deref())?;
     ctx.scaling(&mut r)?;
     ctx.build_step(&mut r)?;
 

@@ -19,7 +19,9 @@ pub struct HeadlessStats {
     pub player_ms: f64,
     /// CPU time of the texture upload calls.
     pub upload_ms: f64,
-    /// GPU time of the bricks and march passes (timestamp queries), when available.
+    /// GPU time of the bricks and march passes (timestamp queries), when available. Like
+    /// `render_wall_ms`, averaged over the frames after the first when there are several: the
+    /// first dispatch also compiles the shaders on some drivers (lavapipe).
     pub gpu_ms: Option<f64>,
     /// Wall time from submit until the image is read back (render + copy + wait).
     pub render_wall_ms: f64,
@@ -47,7 +49,9 @@ pub fn run(
     let mut gpu_ms = 0.0;
     let mut timed = true;
     let mut crossfades = 0;
-    for _ in 0..frames {
+    // GPU and render times of the frames after the first (all of them for a single frame).
+    let skip = u64::from(frames > 1);
+    for i in 0..frames {
         let (spec, weight, times) = source.next(gpu, renderer)?;
         crossfades += u64::from(spec.is_crossfade());
         player += times.player;
@@ -57,10 +61,14 @@ pub fn run(
         renderer
             .read_rgb(gpu, &mut rgb)
             .with_context(|| format!("frame {}", spec.frame))?;
-        wall += t.elapsed();
-        match renderer.gpu_ms(gpu)? {
-            Some(ms) => gpu_ms += ms,
-            None => timed = false,
+        let elapsed = t.elapsed();
+        let ms = renderer.gpu_ms(gpu)?;
+        if i >= skip {
+            wall += elapsed;
+            match ms {
+                Some(ms) => gpu_ms += ms,
+                None => timed = false,
+            }
         }
         if let Some(dir) = out {
             let t = Instant::now();
@@ -71,13 +79,14 @@ pub fn run(
     }
     let n = frames.max(1) as f64;
     let ms = |d: Duration| d.as_secs_f64() * 1e3 / n;
+    let rendered = (frames - skip).max(1) as f64;
     Ok(HeadlessStats {
         frames,
         crossfades,
         player_ms: ms(player),
         upload_ms: ms(upload),
-        gpu_ms: timed.then_some(gpu_ms / n),
-        render_wall_ms: ms(wall),
+        gpu_ms: timed.then_some(gpu_ms / rendered),
+        render_wall_ms: wall.as_secs_f64() * 1e3 / rendered,
         write_ms: ms(write),
     })
 }
