@@ -15,6 +15,7 @@ mod render;
 mod report;
 mod stages;
 mod synthetic;
+mod viewer;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -50,6 +51,8 @@ pub struct Config {
     pub only_build_step: bool,
     /// `--only skylight`: the skylight section alone.
     pub only_skylight: bool,
+    /// `--only viewer`: the GPU viewer section alone (it makes its own inputs).
+    pub only_viewer: bool,
 }
 
 impl Config {
@@ -68,6 +71,7 @@ impl Config {
             distance_reps: 3,
             only_build_step: false,
             only_skylight: false,
+            only_viewer: false,
         }
     }
     fn full() -> Config {
@@ -85,6 +89,7 @@ impl Config {
             distance_reps: 2,
             only_build_step: false,
             only_skylight: false,
+            only_viewer: false,
         }
     }
 }
@@ -109,12 +114,13 @@ fn sky_samples() -> Vec<PathBuf> {
 }
 
 const USAGE: &str =
-    "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight]
+    "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
   --only skylight    the machine limits and the skylight section only (samples/, plus the
                      sample folders listed in CLOUDLOOP_BENCH_SKY_SAMPLES, colon-separated)
+  --only viewer      the GPU viewer (cloudloop-view --headless) against the CPU renderer only
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -147,9 +153,10 @@ fn main() -> ExitCode {
         None => {}
         Some("build-step") => cfg.only_build_step = true,
         Some("skylight") => cfg.only_skylight = true,
+        Some("viewer") => cfg.only_viewer = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step and skylight\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight and viewer\n{USAGE}"
             );
             return ExitCode::from(2);
         }
@@ -196,9 +203,20 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     r.out(&m.describe());
     r.row("load average at start (1/5/15 min)", machine::loadavg());
 
+    if cfg.only_viewer {
+        r.section(&format!(
+            "viewer: cloudloop-view --headless vs the CPU preview renderer ({} threads)",
+            rayon::current_num_threads()
+        ));
+        viewer::run(&mut r, &bins.bake, tmp.path(), samples_dir().as_deref())?;
+        if let Some(e) = r.take_write_error() {
+            return Err(e);
+        }
+        return Ok(());
+    }
     let lim = stages::limits(&mut r, cfg);
 
-    let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
+    let mut ctx = stages::Ctx::new(cfg, bins.clone(), tmp.path().to_path_buf(), lim);
     if cfg.only_skylight {
         ctx.skylight(&mut r, &sky_samples())?;
         r.summary();
@@ -227,6 +245,8 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     ctx.blend(&mut r)?;
     ctx.loops(&mut r)?;
     ctx.render(&mut r, samples.as_deref())?;
+    r.section("viewer: cloudloop-view --headless vs the CPU preview renderer");
+    viewer::run(&mut r, &bins.bake, tmp.path(), samples.as_deref())?;
     ctx.scaling(&mut r)?;
     ctx.build_step(&mut r)?;
 
