@@ -64,10 +64,7 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
     if n < 2 || voxels == 0 {
         return d;
     }
-    let in_range = frames
-        .par_iter()
-        .all(|f| f.iter().all(|v| v.abs() <= F32_KERNEL_MAX));
-    if !in_range {
+    if !frames.par_iter().all(|f| fits_f32_kernel(f)) {
         return distance_matrix_wide(frames);
     }
 
@@ -75,20 +72,8 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
     let tile_pairs: Vec<(usize, usize)> = (0..tiles)
         .flat_map(|bi| (bi..tiles).map(move |bj| (bi, bj)))
         .collect();
-    let main = voxels - voxels % SUB; // voxels handled by the vector kernel
-    let segments = if main == 0 {
-        1
-    } else {
-        TARGET_TASKS
-            .div_ceil(tile_pairs.len())
-            .min(main.div_ceil(MIN_SEGMENT))
-            .max(1)
-    };
-    // Segment boundaries, multiples of SUB; the last segment also owns the scalar tail.
-    let seg_len = main.div_ceil(segments).div_ceil(SUB) * SUB;
-    let bounds: Vec<(usize, usize)> = (0..segments)
-        .map(|s| ((s * seg_len).min(main), ((s + 1) * seg_len).min(main)))
-        .collect();
+    let (main, bounds) = segment_bounds(tile_pairs.len(), voxels);
+    let segments = bounds.len();
 
     let tasks: Vec<(usize, usize)> = (0..tile_pairs.len())
         .flat_map(|t| (0..segments).map(move |s| (t, s)))
@@ -138,16 +123,7 @@ pub fn distance_matrix_wide(frames: &[&[f32]]) -> Vec<f64> {
         .into_par_iter()
         .map(|i| {
             (i + 1..n)
-                .map(|j| {
-                    frames[i]
-                        .iter()
-                        .zip(frames[j])
-                        .map(|(&a, &b)| {
-                            let diff = f64::from(a) - f64::from(b);
-                            diff * diff
-                        })
-                        .sum::<f64>()
-                })
+                .map(|j| pair_wide(frames[i], frames[j]))
                 .collect()
         })
         .collect();
@@ -160,6 +136,17 @@ pub fn distance_matrix_wide(frames: &[&[f32]]) -> Vec<f64> {
         }
     }
     d
+}
+
+/// One entry of [`distance_matrix_wide`]: `Σ_p (a(p) - b(p))²` in f64, in voxel order.
+fn pair_wide(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(&a, &b)| {
+            let diff = f64::from(a) - f64::from(b);
+            diff * diff
+        })
+        .sum::<f64>()
 }
 
 /// Eq. 1, reference: the plain double loop over pairs in f64 (used by tests and benchmarks).
@@ -201,6 +188,143 @@ fn check_lengths(frames: &[&[f32]]) -> usize {
         );
     }
     voxels
+}
+
+/// Whether a frame's values all suit the f32 kernel (magnitude at most [`F32_KERNEL_MAX`]); a
+/// sequence with any frame that does not is computed in f64 ([`distance_matrix_wide`]). A
+/// global scan quantity: a staged bake collects it frame by frame for [`DistancePlan::new`].
+pub fn fits_f32_kernel(frame: &[f32]) -> bool {
+    frame.iter().all(|v| v.abs() <= F32_KERNEL_MAX)
+}
+
+/// The voxel segments of [`distance_matrix`] for `tile_pairs` tile pairs of `voxels`-voxel
+/// frames: `(main, bounds)`, where `main` voxels go to the vector kernel and the last segment
+/// also owns the scalar tail `main..voxels`. Depends only on the frame count and length.
+fn segment_bounds(tile_pairs: usize, voxels: usize) -> (usize, Vec<(usize, usize)>) {
+    let main = voxels - voxels % SUB;
+    let segments = if main == 0 {
+        1
+    } else {
+        TARGET_TASKS
+            .div_ceil(tile_pairs.max(1))
+            .min(main.div_ceil(MIN_SEGMENT))
+            .max(1)
+    };
+    // Segment boundaries, multiples of SUB.
+    let seg_len = main.div_ceil(segments).div_ceil(SUB) * SUB;
+    let bounds = (0..segments)
+        .map(|s| ((s * seg_len).min(main), ((s + 1) * seg_len).min(main)))
+        .collect();
+    (main, bounds)
+}
+
+/// How [`distance_matrix`] evaluates eq. 1 for a whole sequence of `n` frames of `voxels`
+/// voxels: the kernel (f32 lanes, or f64 when some value exceeds [`F32_KERNEL_MAX`]) and the
+/// voxel segments. Each D_ij is the sum of its segment partials in segment order and depends on
+/// nothing else, so [`distance_block`] with the plan of the whole sequence gives any block of
+/// pairs with exactly the bytes the whole matrix has: how a bake that cannot hold every frame
+/// (or a farm task) computes D.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DistancePlan {
+    wide: bool,
+    voxels: usize,
+    main: usize,
+    bounds: Vec<(usize, usize)>,
+}
+
+impl DistancePlan {
+    /// The plan for `n` frames of `voxels` voxels; `fits_f32` is [`fits_f32_kernel`] of every
+    /// frame, and-ed.
+    pub fn new(n: usize, voxels: usize, fits_f32: bool) -> DistancePlan {
+        let tiles = n.div_ceil(TILE);
+        let (main, bounds) = segment_bounds(tiles * (tiles + 1) / 2, voxels);
+        DistancePlan {
+            wide: !fits_f32,
+            voxels,
+            main,
+            bounds,
+        }
+    }
+}
+
+/// Eq. 1 for a block of pairs, with the bytes [`distance_matrix`] gives them under `plan` (the
+/// plan of the whole sequence): `D[r][c]` for the frames `rows` × `cols`, row-major
+/// `rows.len() × cols.len()`. `cols == None` is the diagonal block `rows × rows`: its entries
+/// with r < c are filled, the others are 0 (the caller mirrors them). Every frame has
+/// `plan`'s voxel count (asserted).
+pub fn distance_block(plan: &DistancePlan, rows: &[&[f32]], cols: Option<&[&[f32]]>) -> Vec<f64> {
+    let diagonal = cols.is_none();
+    let cols = cols.unwrap_or(rows);
+    let (nr, nc) = (rows.len(), cols.len());
+    for f in rows.iter().chain(cols) {
+        assert_eq!(
+            f.len(),
+            plan.voxels,
+            "distance_block: frame length differs from the plan"
+        );
+    }
+    let mut d = vec![0.0f64; nr * nc];
+    if nr == 0 || nc == 0 || plan.voxels == 0 {
+        return d;
+    }
+    if plan.wide {
+        d.par_chunks_mut(nc).enumerate().for_each(|(r, row)| {
+            let from = if diagonal { r + 1 } else { 0 };
+            for (c, v) in row.iter_mut().enumerate().skip(from) {
+                *v = pair_wide(rows[r], cols[c]);
+            }
+        });
+        return d;
+    }
+    // Chunks of at most TILE frames; a chunk pair is given to `tile_partial` as tiles 0 and 1 of
+    // a stand-in sequence (rows padded to TILE with their last frame; padded results dropped),
+    // or as tile 0 alone for a chunk against itself. Per pair, the kernel's sums depend only on
+    // the two frames and the voxel range, not on the tile position.
+    let (rt, ct) = (nr.div_ceil(TILE), nc.div_ceil(TILE));
+    let chunk_pairs: Vec<(usize, usize)> = (0..rt)
+        .flat_map(|a| (if diagonal { a } else { 0 }..ct).map(move |b| (a, b)))
+        .collect();
+    let segments = plan.bounds.len();
+    let tasks: Vec<(usize, usize)> = (0..chunk_pairs.len())
+        .flat_map(|t| (0..segments).map(move |s| (t, s)))
+        .collect();
+    let partials: Vec<Vec<f64>> = tasks
+        .par_iter()
+        .map(|&(t, s)| {
+            let (a, b) = chunk_pairs[t];
+            let r = &rows[a * TILE..((a + 1) * TILE).min(nr)];
+            let c = &cols[b * TILE..((b + 1) * TILE).min(nc)];
+            let (lo, hi) = plan.bounds[s];
+            let tail = if s + 1 == segments {
+                plan.main..plan.voxels
+            } else {
+                0..0
+            };
+            if diagonal && a == b {
+                tile_partial(r, 0, 0, lo..hi, tail)
+            } else {
+                let stand_in: Vec<&[f32]> = (0..TILE)
+                    .map(|k| r[k.min(r.len() - 1)])
+                    .chain(c.iter().copied())
+                    .collect();
+                tile_partial(&stand_in, 0, 1, lo..hi, tail)
+            }
+        })
+        .collect();
+    // Combine in segment order per pair, as distance_matrix does.
+    for (&(t, _), part) in tasks.iter().zip(&partials) {
+        let (a, b) = chunk_pairs[t];
+        for (ti, prow) in part.chunks_exact(TILE).enumerate() {
+            let i = a * TILE + ti;
+            for (tj, &v) in prow.iter().enumerate() {
+                let j = b * TILE + tj;
+                if i < nr && j < nc && (!diagonal || i < j) {
+                    d[i * nc + j] += v;
+                }
+            }
+        }
+    }
+    d
 }
 
 /// Partial sums of one tile pair (rows from tile `bi`, columns from tile `bj`, `bi ≤ bj`) over the
@@ -539,5 +663,59 @@ mod tests {
             flops / tn * 1e-9,
             rayon::current_num_threads()
         );
+    }
+
+    /// Assembles D from `distance_block` over blocks of `b` frames, as a bounded bake does.
+    fn blocked(frames: &[&[f32]], b: usize, plan: &DistancePlan) -> Vec<f64> {
+        let n = frames.len();
+        let mut d = vec![0.0f64; n * n];
+        for r0 in (0..n).step_by(b) {
+            let rows = &frames[r0..(r0 + b).min(n)];
+            for c0 in (r0..n).step_by(b) {
+                let cols = &frames[c0..(c0 + b).min(n)];
+                let block = distance_block(plan, rows, (c0 != r0).then_some(cols));
+                for (i, row) in block.chunks_exact(cols.len()).enumerate() {
+                    for (j, &v) in row.iter().enumerate() {
+                        if r0 + i < c0 + j {
+                            d[(r0 + i) * n + c0 + j] = v;
+                            d[(c0 + j) * n + r0 + i] = v;
+                        }
+                    }
+                }
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn blocks_have_the_bytes_of_the_whole_matrix() {
+        // 70 frames: 3 tiles, partial tiles; 40000 voxels: several segments and a scalar tail.
+        for (n, voxels) in [(70, 40_000), (9, 1000), (33, 128)] {
+            let frames = random_frames(n, voxels, 7);
+            let r = refs(&frames);
+            let whole = distance_matrix(&r);
+            let plan = DistancePlan::new(n, voxels, true);
+            for b in [1, 5, 20, 32, 33, n] {
+                let d = blocked(&r, b, &plan);
+                assert!(
+                    d.iter()
+                        .zip(&whole)
+                        .all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "n {n}, {voxels} voxels, blocks of {b}"
+                );
+            }
+        }
+        // The f64 path, chosen by the scan quantity.
+        let mut frames = random_frames(6, 500, 3);
+        frames[2][7] = 3e30;
+        assert!(!fits_f32_kernel(&frames[2]));
+        let r = refs(&frames);
+        let whole = distance_matrix(&r);
+        let plan = DistancePlan::new(6, 500, frames.iter().all(|f| fits_f32_kernel(f)));
+        let d = blocked(&r, 4, &plan);
+        assert!(d
+            .iter()
+            .zip(&whole)
+            .all(|(x, y)| x.to_bits() == y.to_bits()));
     }
 }
