@@ -18,6 +18,7 @@ pub mod ingest;
 pub mod pipeline;
 pub mod quantize;
 pub mod record;
+pub mod staged;
 pub mod transition;
 
 /// The examples of `bake/README.md`, compiled by `cargo test --doc` so that they stay true.

@@ -16,6 +16,7 @@ use clap::{Parser, ValueEnum};
 use cloudloop_bake::incremental::{BuildStep, Outcome};
 use cloudloop_bake::ingest::{self, RawSpec, RawType};
 use cloudloop_bake::pipeline::{self, BakeOptions, BakeSummary, Observer, Stage};
+use cloudloop_bake::staged::Resources;
 use cloudloop_bake::transition::TransitionOptions;
 use cloudloop_cli::paths::{check_input_file, check_outputs, reject_dash};
 use cloudloop_cli::{note, parse_vec3, Usage};
@@ -33,6 +34,15 @@ enum RawTypeArg {
     F32,
     F16,
     U8,
+}
+
+fn parse_memory(s: &str) -> Result<u64, String> {
+    match ingest::parse_bytes(s) {
+        Some(b) if b > 0 => Ok(b),
+        _ => Err(format!(
+            "{s:?}: a byte count, optionally with K, M, G or T (powers of 1024), e.g. 2G"
+        )),
+    }
 }
 
 fn parse_bits(s: &str) -> Result<u8, String> {
@@ -98,6 +108,15 @@ struct Args {
     /// Clamp negative densities to 0 (with a warning) instead of refusing them.
     #[arg(long)]
     clamp: bool,
+    /// Bake in bounded memory: at most BYTES resident (suffix K, M, G or T for powers of
+    /// 1024), frames spilled to a temporary cache (next to the output, or in --tmp). Default: in
+    /// memory when the sequence fits 3/4 of the available memory, else bounded by that.
+    #[arg(long, value_name = "BYTES", value_parser = parse_memory)]
+    memory: Option<u64>,
+    /// Folder for the bounded bake's spill cache (default: the output's folder); implies the
+    /// bounded bake.
+    #[arg(long, value_name = "DIR")]
+    tmp: Option<PathBuf>,
     /// Print nothing but errors.
     #[arg(short, long)]
     quiet: bool,
@@ -181,6 +200,18 @@ fn summary_text(s: &BakeSummary) -> String {
         "  package {} bytes, {:.1}x smaller than the f32 input ({} bytes)",
         s.package_bytes, s.compression_ratio, s.f32_input_bytes
     );
+    if let Some(m) = &s.memory {
+        let _ = writeln!(
+            t,
+            "  bounded: budget {} bytes, blocks of {} frames, spill {} bytes written, {} read back{}",
+            m.budget_bytes,
+            m.block_frames,
+            m.spill_bytes,
+            m.spill_bytes_read,
+            m.peak_rss_bytes
+                .map_or_else(String::new, |p| format!(", peak RSS {p} bytes"))
+        );
+    }
     let _ = writeln!(
         t,
         "  transitions kept {}  (sigma {:.4}), component {} decision frames, {} of {} frames reachable forever",
@@ -219,6 +250,15 @@ fn check_options(args: &Args) -> anyhow::Result<()> {
             return Err(Usage(format!(
                 "--raw-dims {},{},{}: every dimension must be at least 1",
                 d[0], d[1], d[2]
+            ))
+            .into());
+        }
+    }
+    if let Some(d) = &args.tmp {
+        if !d.is_dir() {
+            return Err(Usage(format!(
+                "--tmp {}: not a folder (give an existing folder for the spill cache)",
+                d.display()
             ))
             .into());
         }
@@ -319,6 +359,10 @@ fn run(args: Args) -> anyhow::Result<()> {
         level: args.level,
         bits: args.bits,
         chunk_slices: args.chunk_slices,
+        resources: Resources {
+            memory: args.memory,
+            tmp: args.tmp.clone(),
+        },
     };
     let obs = Bars {
         enabled: !args.quiet && !args.json && std::io::stderr().is_terminal(),

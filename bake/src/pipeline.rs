@@ -9,7 +9,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use cloudloop_format::{
-    encode_chunk, index_to_world, Codec, FrameSummary, Metadata, PackageWriter,
+    encode_chunk, index_to_world, ChannelInfo, Codec, EncodedChunk, FrameSummary, Metadata,
+    PackageWriter,
 };
 
 use crate::attenuation;
@@ -42,6 +43,9 @@ pub struct BakeOptions {
     pub bits: u8,
     /// z-slices per chunk; None chooses from [`CHUNK_TARGET_BYTES`].
     pub chunk_slices: Option<usize>,
+    /// Where the bake may run and how much memory it may hold (not recorded in the package:
+    /// every choice gives the same bytes).
+    pub resources: crate::staged::Resources,
 }
 
 impl Default for BakeOptions {
@@ -60,6 +64,7 @@ impl Default for BakeOptions {
             level: 3,
             bits: 8,
             chunk_slices: None,
+            resources: Default::default(),
         }
     }
 }
@@ -130,6 +135,9 @@ pub struct BakeSummary {
     pub reachable_frames: u32,
     pub sigma: f64,
     pub warnings: Vec<String>,
+    /// The bounded bake's memory report (`None` for the in-memory path).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory: Option<crate::staged::MemoryReport>,
 }
 
 /// Bake failures.
@@ -144,6 +152,17 @@ pub enum BakeError {
     Format(#[from] cloudloop_format::Error),
     #[error("{0}")]
     Options(String),
+    /// The memory budget is too small for the sequence (the message gives the bytes needed).
+    #[error("{0}")]
+    Memory(String),
+    /// Reading or writing the spill cache failed (a full disk, an unwritable --tmp).
+    #[error("{}: {action}: {source}", path.display())]
+    Spill {
+        path: PathBuf,
+        action: String,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// Smallest raw chunk worth splitting a plane for (smaller chunks compress worse).
@@ -180,14 +199,8 @@ pub fn tool_version() -> String {
     format!("cloudloop-bake {}", env!("CARGO_PKG_VERSION"))
 }
 
-/// Run the whole bake and write the package at `out` atomically.
-pub fn bake(
-    inputs: &[PathBuf],
-    out: &Path,
-    opts: &BakeOptions,
-    obs: &dyn Observer,
-) -> Result<BakeSummary, BakeError> {
-    let t_all = Instant::now();
+/// The option checks every bake path makes before any work; returns the normalised sun.
+pub(crate) fn check_options(opts: &BakeOptions, out: &Path) -> Result<[f32; 3], BakeError> {
     let sun = normalise_sun(opts.sun)?;
     if !(opts.extinction.is_finite() && opts.extinction >= 0.0) {
         return Err(BakeError::Options(format!(
@@ -201,151 +214,177 @@ pub fn bake(
             opts.bits
         )));
     }
-    let m = opts.transition.interval;
-    if m == 0 {
+    if opts.transition.interval == 0 {
         return Err(BakeError::Options("--interval must be at least 1".into()));
+    }
+    if opts.chunk_slices == Some(0) {
+        return Err(BakeError::Options(
+            "--chunk-slices must be at least 1".into(),
+        ));
     }
     // Fail on an unusable output (missing or non-folder parent, a folder as the output, a
     // folder that refuses new files) before any work.
     PackageWriter::check_target(out)?;
-    let mut stages = Vec::new();
-    let mut timed = |stage: Stage, t: Instant| {
-        let s = t.elapsed().as_secs_f64();
-        obs.stage_end(stage, s);
-        stages.push(StageTime {
-            stage: stage.name(),
-            seconds: s,
-        });
-    };
+    Ok(sun)
+}
 
-    // Ingest.
-    let t = Instant::now();
-    obs.stage_start(Stage::Ingest, inputs.len() as u64);
-    let iopts = IngestOptions {
+/// The ingest options of a bake (at least 2m + 2 frames).
+pub(crate) fn ingest_options(opts: &BakeOptions) -> IngestOptions {
+    IngestOptions {
         grid: opts.grid.clone(),
         raw: opts.raw,
         clamp: opts.clamp,
-        min_frames: 2 * m + 2,
+        min_frames: 2 * opts.transition.interval + 2,
         memory_limit: None,
-    };
-    let seq = ingest::load_sequence(inputs, &iopts)?;
-    let mut warnings = seq.warnings.clone();
-    for w in &seq.warnings {
-        obs.warn(w);
     }
-    timed(Stage::Ingest, t);
-    let n = seq.frames.len();
-    let dims = seq.dims;
-    let voxels = dims[0] * dims[1] * dims[2];
+}
 
-    // Distances (eq. 1).
-    let t = Instant::now();
-    obs.stage_start(Stage::Distances, 1);
-    let refs: Vec<&[f32]> = seq.frames.iter().map(|f| f.as_slice()).collect();
-    let d = distance::distance_matrix(&refs);
-    obs.advance(1);
-    timed(Stage::Distances, t);
-
-    // Transitions.
-    let t = Instant::now();
-    obs.stage_start(Stage::Transitions, 1);
-    let model = transition::build_transitions(&d, n, &opts.transition)?;
-    for w in &model.warnings {
-        obs.warn(w);
+/// The per-frame statistics recorded in the package (min, max, mean over the union box). The
+/// global quantities of the bake are folds of these (the density scale is the largest max).
+pub fn frame_summary(f: &[f32]) -> FrameSummary {
+    let (mut lo, mut hi, mut sum) = (f32::INFINITY, f32::NEG_INFINITY, 0f64);
+    for &v in f.iter() {
+        lo = lo.min(v);
+        hi = hi.max(v);
+        sum += v as f64;
     }
-    warnings.extend(model.warnings.iter().cloned());
-    obs.advance(1);
-    timed(Stage::Transitions, t);
+    FrameSummary {
+        min: lo,
+        max: hi,
+        mean: (sum / f.len().max(1) as f64) as f32,
+    }
+}
 
-    // Per-frame attenuation (eq. 3), quantization, chunked compression, streamed to the writer.
-    let t = Instant::now();
-    obs.stage_start(Stage::Frames, n as u64);
-    let summaries: Vec<FrameSummary> = seq
-        .frames
-        .par_iter()
-        .map(|f| {
-            let (mut lo, mut hi, mut sum) = (f32::INFINITY, f32::NEG_INFINITY, 0f64);
-            for &v in f.iter() {
-                lo = lo.min(v);
-                hi = hi.max(v);
-                sum += v as f64;
-            }
-            FrameSummary {
-                min: lo,
-                max: hi,
-                mean: (sum / voxels.max(1) as f64) as f32,
-            }
-        })
-        .collect();
-    let max_density = summaries.iter().map(|s| s.max).fold(0f32, f32::max);
-    let channels = vec![
-        density_channel(opts.bits, max_density),
-        attenuation_channel(opts.bits),
-    ];
-    let bpv = channels[0].bytes_per_voxel();
-    let chunk_slices = match opts.chunk_slices {
-        Some(c) if c >= 1 => c.min(dims[2]),
-        Some(_) => {
-            return Err(BakeError::Options(
-                "--chunk-slices must be at least 1".into(),
-            ))
+/// The per-frame stage: attenuation (eq. 3), quantization and chunked compression of one frame
+/// into its planes, one per channel, in reused buffers. Both bake paths (in memory and
+/// bounded) and a farm task run frames through it; a new per-frame channel is one more entry
+/// of `channels` and one more plane here.
+pub(crate) struct FrameEncoder {
+    pub channels: Vec<ChannelInfo>,
+    pub chunk_slices: usize,
+    dims: [usize; 3],
+    sun: [f32; 3],
+    extinction: f32,
+    codec: Codec,
+    level: i32,
+    out: PathBuf,
+    l: Vec<f32>,
+    q: Vec<Vec<u8>>,
+}
+
+impl FrameEncoder {
+    /// The channels for the sequence's largest density, the chunking, and the buffers.
+    pub fn new(
+        opts: &BakeOptions,
+        dims: [usize; 3],
+        sun: [f32; 3],
+        max_density: f32,
+        out: &Path,
+    ) -> FrameEncoder {
+        let channels = vec![
+            density_channel(opts.bits, max_density),
+            attenuation_channel(opts.bits),
+        ];
+        let bpv = channels[0].bytes_per_voxel();
+        let chunk_slices = match opts.chunk_slices {
+            Some(c) => c.clamp(1, dims[2].max(1)),
+            None => choose_chunk_slices(dims, bpv),
+        };
+        let voxels = dims[0] * dims[1] * dims[2];
+        FrameEncoder {
+            q: channels
+                .iter()
+                .map(|c| vec![0u8; voxels * c.bytes_per_voxel()])
+                .collect(),
+            channels,
+            chunk_slices,
+            dims,
+            sun,
+            extinction: opts.extinction,
+            codec: opts.codec,
+            level: opts.level,
+            out: out.to_path_buf(),
+            l: vec![0f32; voxels],
         }
-        None => choose_chunk_slices(dims, bpv),
-    };
-    let meta = Metadata {
-        frames: n as u32,
-        dims: dims.map(|v| v as u32),
+    }
+
+    /// Bytes one encoder holds per voxel, for memory budgets: the attenuation field (f32),
+    /// the quantized planes and, at most about as large again, their compressed chunks.
+    pub fn bytes_per_voxel(bits: u8) -> u64 {
+        let bpv = u64::from(bits / 8);
+        4 + 2 * 2 * bpv
+    }
+
+    /// Encode one dense frame into one list of chunks per channel.
+    pub fn encode(&mut self, frame: &[f32]) -> Result<Vec<Vec<EncodedChunk>>, BakeError> {
+        attenuation::attenuation(frame, self.dims, self.sun, self.extinction, &mut self.l);
+        let (qd, ql) = self.q.split_at_mut(1);
+        rayon::join(
+            || quantize_into(frame, &self.channels[0], &mut qd[0]),
+            || quantize_into(&self.l, &self.channels[1], &mut ql[0]),
+        );
+        let chunk_bytes =
+            self.chunk_slices * self.dims[0] * self.dims[1] * self.channels[0].bytes_per_voxel();
+        let (codec, level) = (self.codec, self.level);
+        self.q
+            .iter()
+            .map(|plane| {
+                plane
+                    .par_chunks(chunk_bytes)
+                    .map(|raw| encode_chunk(raw, codec, level))
+                    .collect::<Result<Vec<_>, _>>()
+            })
+            .collect::<Result<_, _>>()
+            .map_err(|e| {
+                BakeError::Options(format!("{}: compression failed: {e}", self.out.display()))
+            })
+    }
+}
+
+/// The package metadata of a bake: the sequence's layout and sources (`seq.frames` unused),
+/// the options, the transition parameters and the encoder's channels and chunking.
+pub(crate) fn metadata(
+    opts: &BakeOptions,
+    seq: &ingest::Sequence,
+    frames: usize,
+    sun: [f32; 3],
+    params: &cloudloop_format::TransitionParams,
+    enc: &FrameEncoder,
+) -> Metadata {
+    Metadata {
+        frames: frames as u32,
+        dims: seq.dims.map(|v| v as u32),
         axis_order: "zyx".into(),
         index_origin: seq.index_origin,
         voxel_size: seq.voxel_size,
         sun_direction: sun,
         extinction: opts.extinction,
-        interval: m as u32,
-        transition: model.params.clone(),
-        channels: channels.clone(),
-        chunk_slices: chunk_slices as u32,
+        interval: opts.transition.interval as u32,
+        transition: params.clone(),
+        channels: enc.channels.clone(),
+        chunk_slices: enc.chunk_slices as u32,
         sources: seq.sources.clone(),
         tool_version: tool_version(),
         index_to_world: index_to_world(seq.index_origin, seq.voxel_size, seq.translation),
         background: seq.background,
         bake_options: crate::record::options_record(opts),
-    };
-    let mut writer = PackageWriter::create(out, &meta)?;
-    let mut l = vec![0f32; voxels];
-    let mut q = [vec![0u8; voxels * bpv], vec![0u8; voxels * bpv]];
-    let chunk_bytes = chunk_slices * dims[0] * dims[1] * bpv;
-    for frame in &seq.frames {
-        attenuation::attenuation(frame, dims, sun, opts.extinction, &mut l);
-        let (qd, ql) = q.split_at_mut(1);
-        rayon::join(
-            || quantize_into(frame, &channels[0], &mut qd[0]),
-            || quantize_into(&l, &channels[1], &mut ql[0]),
-        );
-        let encoded: Vec<Vec<_>> = q
-            .iter()
-            .map(|plane| {
-                plane
-                    .par_chunks(chunk_bytes)
-                    .map(|raw| encode_chunk(raw, opts.codec, opts.level))
-                    .collect::<Result<Vec<_>, _>>()
-            })
-            .collect::<Result<_, _>>()
-            .map_err(|e| {
-                BakeError::Options(format!("{}: compression failed: {e}", out.display()))
-            })?;
-        writer.append_frame(&[&encoded[0], &encoded[1]])?;
-        obs.advance(1);
     }
-    timed(Stage::Frames, t);
+}
 
-    let t = Instant::now();
-    obs.stage_start(Stage::Write, 1);
-    writer.finish(&d, &model.table, Some(&summaries))?;
-    obs.advance(1);
-    timed(Stage::Write, t);
-
+/// The end-of-bake report of either path.
+pub(crate) fn summarise(
+    out: &Path,
+    seq: &ingest::Sequence,
+    frames: usize,
+    model: &transition::TransitionModel,
+    stages: Vec<StageTime>,
+    warnings: Vec<String>,
+    t_all: Instant,
+) -> BakeSummary {
+    let dims = seq.dims;
+    let voxels = dims[0] * dims[1] * dims[2];
     let package_bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
-    let f32_input_bytes = (n * voxels * 4) as u64;
+    let f32_input_bytes = (frames * voxels * 4) as u64;
     let transitions_kept = model
         .table
         .rows
@@ -353,9 +392,9 @@ pub fn bake(
         .enumerate()
         .map(|(i, r)| r.targets.iter().filter(|&&j| j as usize != i).count())
         .sum();
-    Ok(BakeSummary {
+    BakeSummary {
         output: out.to_path_buf(),
-        frames: n,
+        frames,
         dims,
         index_origin: seq.index_origin,
         voxel_size: seq.voxel_size,
@@ -370,5 +409,117 @@ pub fn bake(
         reachable_frames: model.table.reachable_frames,
         sigma: model.params.sigma,
         warnings,
-    })
+        memory: None,
+    }
+}
+
+/// Times the stages for the summary and tells the observer.
+pub(crate) struct StageClock<'a> {
+    obs: &'a dyn Observer,
+    pub stages: Vec<StageTime>,
+}
+
+impl<'a> StageClock<'a> {
+    pub fn new(obs: &'a dyn Observer) -> Self {
+        StageClock {
+            obs,
+            stages: Vec::new(),
+        }
+    }
+    /// Start `stage` with `total` steps; returns its start time for [`StageClock::end`].
+    pub fn start(&self, stage: Stage, total: u64) -> Instant {
+        self.obs.stage_start(stage, total);
+        Instant::now()
+    }
+    pub fn end(&mut self, stage: Stage, t: Instant) {
+        let s = t.elapsed().as_secs_f64();
+        self.obs.stage_end(stage, s);
+        self.stages.push(StageTime {
+            stage: stage.name(),
+            seconds: s,
+        });
+    }
+}
+
+/// Run the whole bake and write the package at `out` atomically: in memory when the dense
+/// sequence fits the memory budget ([`crate::staged::Budget`]), else the bounded bake of
+/// [`crate::staged`], which gives the same bytes.
+pub fn bake(
+    inputs: &[PathBuf],
+    out: &Path,
+    opts: &BakeOptions,
+    obs: &dyn Observer,
+) -> Result<BakeSummary, BakeError> {
+    match crate::staged::choose_path(inputs, opts)? {
+        Some(budget) => crate::staged::bake_bounded(inputs, out, opts, &budget, obs),
+        None => bake_in_memory(inputs, out, opts, obs),
+    }
+}
+
+/// The bake with every dense frame in memory (the fastest path when they fit).
+pub fn bake_in_memory(
+    inputs: &[PathBuf],
+    out: &Path,
+    opts: &BakeOptions,
+    obs: &dyn Observer,
+) -> Result<BakeSummary, BakeError> {
+    let t_all = Instant::now();
+    let sun = check_options(opts, out)?;
+    let mut clock = StageClock::new(obs);
+
+    // Ingest.
+    let t = clock.start(Stage::Ingest, inputs.len() as u64);
+    let seq = ingest::load_sequence(inputs, &ingest_options(opts))?;
+    let mut warnings = seq.warnings.clone();
+    for w in &seq.warnings {
+        obs.warn(w);
+    }
+    clock.end(Stage::Ingest, t);
+    let n = seq.frames.len();
+
+    // Distances (eq. 1).
+    let t = clock.start(Stage::Distances, 1);
+    let refs: Vec<&[f32]> = seq.frames.iter().map(|f| f.as_slice()).collect();
+    let d = distance::distance_matrix(&refs);
+    obs.advance(1);
+    clock.end(Stage::Distances, t);
+
+    // Transitions.
+    let t = clock.start(Stage::Transitions, 1);
+    let model = transition::build_transitions(&d, n, &opts.transition)?;
+    for w in &model.warnings {
+        obs.warn(w);
+    }
+    warnings.extend(model.warnings.iter().cloned());
+    obs.advance(1);
+    clock.end(Stage::Transitions, t);
+
+    // Per-frame attenuation (eq. 3), quantization, chunked compression, streamed to the writer.
+    let t = clock.start(Stage::Frames, n as u64);
+    let summaries: Vec<FrameSummary> = seq.frames.par_iter().map(|f| frame_summary(f)).collect();
+    let max_density = summaries.iter().map(|s| s.max).fold(0f32, f32::max);
+    let mut enc = FrameEncoder::new(opts, seq.dims, sun, max_density, out);
+    let meta = metadata(opts, &seq, n, sun, &model.params, &enc);
+    let mut writer = PackageWriter::create(out, &meta)?;
+    for frame in &seq.frames {
+        let planes = enc.encode(frame)?;
+        let refs: Vec<&[EncodedChunk]> = planes.iter().map(|p| p.as_slice()).collect();
+        writer.append_frame(&refs)?;
+        obs.advance(1);
+    }
+    clock.end(Stage::Frames, t);
+
+    let t = clock.start(Stage::Write, 1);
+    writer.finish(&d, &model.table, Some(&summaries))?;
+    obs.advance(1);
+    clock.end(Stage::Write, t);
+    Ok(summarise(
+        out,
+        &seq,
+        n,
+        &model,
+        clock.stages,
+        warnings,
+        t_all,
+    ))
 }

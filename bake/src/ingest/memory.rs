@@ -62,6 +62,12 @@ pub(super) fn memory_limit(explicit: Option<u64>) -> Result<Option<(u64, String)
         .or_else(|| field("MemTotal:").map(|b| (b, "the memory (MemTotal)".to_owned()))))
 }
 
+/// The memory a bake may assume, and where that figure comes from: [`MEMORY_LIMIT_ENV`] if set,
+/// else `MemAvailable` (or `MemTotal`) of /proc/meminfo; `None` when none is known.
+pub fn machine_memory() -> Result<Option<(u64, String)>, IngestError> {
+    memory_limit(None)
+}
+
 /// Inclusive index boxes, one per frame (`None` = empty frame).
 pub(super) type FrameBox = Option<([i64; 3], [i64; 3])>;
 

@@ -47,6 +47,7 @@ mod inputs;
 mod memory;
 mod npy;
 mod raw;
+mod stream;
 mod union;
 mod values;
 mod vdb;
@@ -60,7 +61,8 @@ use rayon::prelude::*;
 pub use error::{IngestError, UnionTooLarge};
 pub use hash::{source_hash, source_hash_file, SOURCE_HASH};
 pub use inputs::{expand_inputs, expanded_folders, sort_natural, InputKind, FRAME_EXTENSIONS};
-pub use memory::{parse_bytes, BAKE_WORKING_BYTES_PER_VOXEL, MEMORY_LIMIT_ENV};
+pub use memory::{machine_memory, parse_bytes, BAKE_WORKING_BYTES_PER_VOXEL, MEMORY_LIMIT_ENV};
+pub use stream::{offset_in_union, scan_sequence, OwnFrame};
 use values::validate_values;
 
 /// Largest dense frame (voxels) ingest will allocate: 2^30 voxels = 4 GiB of f32 per frame.
@@ -172,6 +174,48 @@ struct Loaded<B> {
 /// Loads, validates and aligns a sequence of frame files (see the module docs). The paths are
 /// used in the given order (use [`expand_inputs`] for natural order).
 pub fn load_sequence(paths: &[PathBuf], opts: &IngestOptions) -> Result<Sequence, IngestError> {
+    let kind = check_kinds(paths, opts)?;
+    let first = &paths[0];
+    match kind {
+        InputKind::Vdb => {
+            let (sources, warnings, bodies) = load_all(paths, |p| union::load_vdb_frame(p, opts))?;
+            union::assemble_vdb(paths, opts, bodies, sources, warnings)
+        }
+        InputKind::Npy | InputKind::Raw => {
+            let raw = raw_spec(kind, paths, opts)?;
+            let (sources, warnings, bodies) =
+                load_all(paths, |p| load_dense_frame(p, raw, opts.clamp))?;
+            let dims0 = bodies[0].0;
+            let mut frames = Vec::with_capacity(bodies.len());
+            for ((dims, data), path) in bodies.into_iter().zip(paths) {
+                if dims != dims0 {
+                    return Err(IngestError::DimsMismatch {
+                        first: first.clone(),
+                        first_dims: dims0,
+                        path: path.clone(),
+                        dims,
+                    });
+                }
+                frames.push(data);
+            }
+            Ok(Sequence {
+                dims: dims0,
+                index_origin: [0; 3],
+                voxel_size: [1.0; 3],
+                translation: [0.0; 3],
+                background: 0.0,
+                frames,
+                sources,
+                warnings,
+                union_box: None,
+            })
+        }
+    }
+}
+
+/// The checks made before any file is read: inputs given, of known kinds, one kind, at least
+/// `opts.min_frames` of them. Returns the kind.
+fn check_kinds(paths: &[PathBuf], opts: &IngestOptions) -> Result<InputKind, IngestError> {
     let Some(first) = paths.first() else {
         return Err(IngestError::Empty);
     };
@@ -200,45 +244,22 @@ pub fn load_sequence(paths: &[PathBuf], opts: &IngestOptions) -> Result<Sequence
             min: opts.min_frames,
         });
     }
+    Ok(kind)
+}
+
+/// The raw layout for `.raw` inputs (required), `None` for npy.
+fn raw_spec(
+    kind: InputKind,
+    paths: &[PathBuf],
+    opts: &IngestOptions,
+) -> Result<Option<RawSpec>, IngestError> {
     match kind {
-        InputKind::Vdb => {
-            let (sources, warnings, bodies) = load_all(paths, |p| union::load_vdb_frame(p, opts))?;
-            union::assemble_vdb(paths, opts, bodies, sources, warnings)
-        }
-        InputKind::Npy | InputKind::Raw => {
-            let raw = match kind {
-                InputKind::Raw => Some(opts.raw.ok_or_else(|| IngestError::RawSpecMissing {
-                    path: first.clone(),
-                })?),
-                _ => None,
-            };
-            let (sources, warnings, bodies) =
-                load_all(paths, |p| load_dense_frame(p, raw, opts.clamp))?;
-            let dims0 = bodies[0].0;
-            let mut frames = Vec::with_capacity(bodies.len());
-            for ((dims, data), path) in bodies.into_iter().zip(paths) {
-                if dims != dims0 {
-                    return Err(IngestError::DimsMismatch {
-                        first: first.clone(),
-                        first_dims: dims0,
-                        path: path.clone(),
-                        dims,
-                    });
-                }
-                frames.push(data);
+        InputKind::Raw => Ok(Some(opts.raw.ok_or_else(|| {
+            IngestError::RawSpecMissing {
+                path: paths[0].clone(),
             }
-            Ok(Sequence {
-                dims: dims0,
-                index_origin: [0; 3],
-                voxel_size: [1.0; 3],
-                translation: [0.0; 3],
-                background: 0.0,
-                frames,
-                sources,
-                warnings,
-                union_box: None,
-            })
-        }
+        })?)),
+        _ => Ok(None),
     }
 }
 

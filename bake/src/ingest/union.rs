@@ -12,8 +12,8 @@ use super::{read_file, vdb, IngestError, IngestOptions, Loaded, Sequence};
 
 /// A VDB frame: dense over its own active box (None = empty grid) and its transform.
 pub(super) struct VdbBody {
-    own: Option<vdb::OwnBox>,
-    transform: vdb::Transform,
+    pub own: Option<vdb::OwnBox>,
+    pub transform: vdb::Transform,
 }
 
 /// Reads one VDB frame's grid over its own active box and validates it.
@@ -44,6 +44,86 @@ pub(super) fn load_vdb_frame(
     })
 }
 
+/// The union of the frames' active boxes, checked: not empty, at most [`super::MAX_FRAME_VOXELS`]
+/// voxels, inside the i32 index range.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct UnionLayout {
+    pub lo: [i64; 3],
+    pub min: [i32; 3],
+    pub max: [i32; 3],
+    pub dims: [usize; 3],
+}
+
+/// The inclusive index box of an own box.
+pub(super) fn own_box(min: [i64; 3], dims: [usize; 3]) -> FrameBox {
+    Some((min, [0, 1, 2].map(|a| min[a] + dims[a] as i64 - 1)))
+}
+
+/// The checked union of `boxes` (one per frame of `paths`, `None` = empty frame).
+pub(super) fn union_layout(
+    paths: &[PathBuf],
+    grid: &str,
+    boxes: &[FrameBox],
+) -> Result<UnionLayout, IngestError> {
+    let first = &paths[0];
+    let last = &paths[paths.len() - 1];
+    let mut lo = [i64::MAX; 3];
+    let mut hi = [i64::MIN; 3];
+    for (blo, bhi) in boxes.iter().flatten() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(blo[a]);
+            hi[a] = hi[a].max(bhi[a]);
+        }
+    }
+    if lo[0] > hi[0] {
+        return Err(IngestError::AllEmpty {
+            first: first.clone(),
+            last: last.clone(),
+            grid: grid.to_owned(),
+        });
+    }
+    let ext = [0, 1, 2].map(|a| (hi[a] - lo[a] + 1) as u64);
+    check_voxels(first, "the union of all frames' active boxes", ext)?;
+    let to_i32 = |v: i64, path: &Path| {
+        i32::try_from(v).map_err(|_| IngestError::Vdb {
+            path: path.to_path_buf(),
+            message: format!("index coordinate {v} of the union box is outside the i32 range"),
+        })
+    };
+    Ok(UnionLayout {
+        lo,
+        min: [
+            to_i32(lo[0], first)?,
+            to_i32(lo[1], first)?,
+            to_i32(lo[2], first)?,
+        ],
+        max: [
+            to_i32(hi[0], last)?,
+            to_i32(hi[1], last)?,
+            to_i32(hi[2], last)?,
+        ],
+        dims: ext.map(|v| v as usize),
+    })
+}
+
+/// Every frame of a sequence has the first frame's transform.
+pub(super) fn check_transform(
+    first: &Path,
+    first_transform: &vdb::Transform,
+    path: &Path,
+    transform: &vdb::Transform,
+) -> Result<(), IngestError> {
+    if first_transform.same_as(transform) {
+        return Ok(());
+    }
+    Err(IngestError::TransformMismatch {
+        first: first.to_path_buf(),
+        first_transform: first_transform.to_string(),
+        path: path.to_path_buf(),
+        other: transform.to_string(),
+    })
+}
+
 /// Cross-frame checks for VDB frames (one transform), the
 /// union box, and placement into it.
 pub(super) fn assemble_vdb(
@@ -54,68 +134,22 @@ pub(super) fn assemble_vdb(
     warnings: Vec<String>,
 ) -> Result<Sequence, IngestError> {
     let first = &paths[0];
-    let last = &paths[paths.len() - 1];
     let transform = bodies[0].transform.clone();
     // Every frame's background is 0: read_scalar_grid refuses any other.
     let background = 0.0;
     let mut owns = Vec::with_capacity(bodies.len());
-    let mut lo = [i64::MAX; 3];
-    let mut hi = [i64::MIN; 3];
     for (body, path) in bodies.into_iter().zip(paths) {
-        if !transform.same_as(&body.transform) {
-            return Err(IngestError::TransformMismatch {
-                first: first.clone(),
-                first_transform: transform.to_string(),
-                path: path.clone(),
-                other: body.transform.to_string(),
-            });
-        }
-        if let Some(o) = &body.own {
-            for a in 0..3 {
-                lo[a] = lo[a].min(o.min[a]);
-                hi[a] = hi[a].max(o.min[a] + o.dims[a] as i64 - 1);
-            }
-        }
+        check_transform(first, &transform, path, &body.transform)?;
         owns.push(body.own);
     }
-    if lo[0] > hi[0] {
-        return Err(IngestError::AllEmpty {
-            first: first.clone(),
-            last: last.clone(),
-            grid: opts.grid.clone(),
-        });
-    }
-    let ext = [
-        (hi[0] - lo[0] + 1) as u64,
-        (hi[1] - lo[1] + 1) as u64,
-        (hi[2] - lo[2] + 1) as u64,
-    ];
-    check_voxels(first, "the union of all frames' active boxes", ext)?;
     let boxes: Vec<FrameBox> = owns
         .iter()
-        .map(|o| {
-            o.as_ref()
-                .map(|o| (o.min, [0, 1, 2].map(|a| o.min[a] + o.dims[a] as i64 - 1)))
-        })
+        .map(|o| o.as_ref().and_then(|o| own_box(o.min, o.dims)))
         .collect();
-    check_union_memory(paths, &boxes, (lo, hi), opts.memory_limit)?;
-    let to_i32 = |v: i64, path: &Path| {
-        i32::try_from(v).map_err(|_| IngestError::Vdb {
-            path: path.to_path_buf(),
-            message: format!("index coordinate {v} of the union box is outside the i32 range"),
-        })
-    };
-    let min = [
-        to_i32(lo[0], first)?,
-        to_i32(lo[1], first)?,
-        to_i32(lo[2], first)?,
-    ];
-    let max = [
-        to_i32(hi[0], last)?,
-        to_i32(hi[1], last)?,
-        to_i32(hi[2], last)?,
-    ];
-    let dims = [ext[0] as usize, ext[1] as usize, ext[2] as usize];
+    let u = union_layout(paths, &opts.grid, &boxes)?;
+    let hi = u.max.map(i64::from);
+    check_union_memory(paths, &boxes, (u.lo, hi), opts.memory_limit)?;
+    let (lo, dims) = (u.lo, u.dims);
 
     let placed: Vec<Result<Vec<f32>, IngestError>> = owns
         .into_par_iter()
@@ -128,14 +162,14 @@ pub(super) fn assemble_vdb(
     }
     Ok(Sequence {
         dims,
-        index_origin: min,
+        index_origin: u.min,
         voxel_size: transform.voxel_size,
         translation: transform.translation,
         background,
         frames,
         sources,
         warnings,
-        union_box: Some((min, max)),
+        union_box: Some((u.min, u.max)),
     })
 }
 
