@@ -134,7 +134,15 @@ pub fn bake_bounded(
         .map(|p| std::fs::metadata(p).map_or(0, |m| m.len()))
         .max()
         .unwrap_or(0);
-    budget.check_before_ingest(n, largest_file)?;
+    // Raw frames declare their dims: the whole plan is checked before any file is read; for
+    // other kinds what is known (the matrices, the files), the rest once the scan knows the
+    // union box.
+    let raw_input = inputs.first().and_then(|p| ingest::InputKind::from_path(p))
+        == Some(ingest::InputKind::Raw);
+    match (raw_input, opts.raw) {
+        (true, Some(spec)) => drop(budget.plan(n, spec.dims, opts.bits, largest_file)?),
+        _ => budget.check_before_ingest(n, largest_file)?,
+    }
     let mut clock = StageClock::new(obs);
 
     // 1. Scan and spill, one file at a time (the union box is unknown until the end).
