@@ -129,9 +129,20 @@ pub struct BakeRun {
     pub reachable_frames: u64,
     pub max_rss: Option<u64>,
     pub wall: f64,
+    /// The bounded bake's `memory` report, if any.
+    pub memory: Option<serde_json::Value>,
 }
 
 impl BakeRun {
+    /// A number of the `memory` report (0 when absent).
+    pub fn memory_u64(&self, key: &str) -> u64 {
+        self.memory
+            .as_ref()
+            .and_then(|m| m.get(key))
+            .and_then(|v| v.as_u64())
+            .unwrap_or(0)
+    }
+
     pub fn stage(&self, name: &str) -> f64 {
         self.stages
             .iter()
@@ -207,6 +218,7 @@ pub fn bake(
         reachable_frames: num("reachable_frames").unwrap_or(0.0) as u64,
         max_rss: run.max_rss,
         wall: run.wall,
+        memory: v.get("memory").cloned(),
     })
 }
 

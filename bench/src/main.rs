@@ -48,6 +48,14 @@ pub struct Config {
     pub distance_reps: usize,
     /// `--only build-step`: the workload and the build-step section alone.
     pub only_build_step: bool,
+    /// The bounded bake: frame counts at side `bounded_side` under `bounded_budget` bytes, and
+    /// (frames, side, budget) of the sequence larger than its budget.
+    pub bounded_counts: Vec<usize>,
+    pub bounded_side: usize,
+    pub bounded_budget: u64,
+    pub bounded_big: (usize, usize, u64),
+    /// `--only bounded`: the machine limits and the bounded-bake sections alone.
+    pub only_bounded: bool,
 }
 
 impl Config {
@@ -65,6 +73,11 @@ impl Config {
             scale_frames: 16,
             distance_reps: 3,
             only_build_step: false,
+            bounded_counts: vec![64, 128, 256],
+            bounded_side: 32,
+            bounded_budget: 32 << 20,
+            bounded_big: (256, 64, 64 << 20),
+            only_bounded: false,
         }
     }
     fn full() -> Config {
@@ -81,8 +94,22 @@ impl Config {
             scale_frames: 32,
             distance_reps: 2,
             only_build_step: false,
+            bounded_counts: vec![64, 128, 256, 512, 1024],
+            bounded_side: 64,
+            bounded_budget: 128 << 20,
+            bounded_big: (big_frames(), 128, 2 << 30),
+            only_bounded: false,
         }
     }
+}
+
+/// Frames of `--full`'s sequence larger than its budget (1024 of 128³, 8 GiB of f32, plus as
+/// much spill cache): `CLOUDLOOP_BENCH_BIG_FRAMES` lowers it where disk is short.
+fn big_frames() -> usize {
+    std::env::var("CLOUDLOOP_BENCH_BIG_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1024)
 }
 
 fn samples_dir() -> Option<PathBuf> {
@@ -92,10 +119,11 @@ fn samples_dir() -> Option<PathBuf> {
         .find(|p| p.join("mantaflow-steady").is_dir())
 }
 
-const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-step]
+const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-step | --only bounded]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
+  --only bounded     the machine limits and the bounded-bake (--memory) sections only
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -127,8 +155,11 @@ fn main() -> ExitCode {
     match only.as_deref() {
         None => {}
         Some("build-step") => cfg.only_build_step = true,
+        Some("bounded") => cfg.only_bounded = true,
         Some(other) => {
-            eprintln!("cloudloop-bench: --only {other:?}: the only section is build-step\n{USAGE}");
+            eprintln!(
+                "cloudloop-bench: --only {other:?}: the sections are build-step and bounded\n{USAGE}"
+            );
             return ExitCode::from(2);
         }
     }
@@ -177,6 +208,11 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     let lim = stages::limits(&mut r, cfg);
 
     let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
+    if cfg.only_bounded {
+        ctx.bounded(&mut r)?;
+        r.summary();
+        return Ok(());
+    }
     ctx.workload(&mut r)?;
     if cfg.only_build_step {
         ctx.write_workload(&mut r)?;
@@ -201,6 +237,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     ctx.render(&mut r, samples.as_deref())?;
     ctx.scaling(&mut r)?;
     ctx.build_step(&mut r)?;
+    ctx.bounded(&mut r)?;
 
     r.summary();
     r.section("end");

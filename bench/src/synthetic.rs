@@ -73,6 +73,24 @@ pub fn write_sequence(
     Ok((paths, kept))
 }
 
+/// Write `n` frames cycling through `base` (frame t is `base[t % k]` scaled by
+/// `1 + 1e-3·⌊t / k⌋`, so no two frames are equal) as `.raw` files in `dir`: long sequences for
+/// the bounded bake without simulating every frame (its cost does not depend on the content).
+pub fn write_cycled(dir: &Path, base: &[Vec<f32>], n: usize) -> anyhow::Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut bytes = Vec::new();
+    let mut frame = Vec::new();
+    (0..n)
+        .map(|t| {
+            let k = base.len();
+            let gain = 1.0 + 1e-3 * (t / k) as f32;
+            frame.clear();
+            frame.extend(base[t % k].iter().map(|v| v * gain));
+            write_raw_one(dir, t, &frame, &mut bytes)
+        })
+        .collect()
+}
+
 fn write_raw_one(
     dir: &Path,
     t: usize,

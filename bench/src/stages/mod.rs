@@ -8,6 +8,7 @@
 mod attenuation;
 mod bake;
 mod blend;
+mod bounded;
 mod build_step;
 mod distance;
 mod embed;
