@@ -96,7 +96,7 @@ impl Config {
             only_build_step: false,
             bounded_counts: vec![64, 128, 256, 512, 1024],
             bounded_side: 64,
-            bounded_budget: 128 << 20,
+            bounded_budget: 64 << 20,
             bounded_big: (big_frames(), 128, 2 << 30),
             only_bounded: false,
         }

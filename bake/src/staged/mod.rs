@@ -139,17 +139,21 @@ pub fn bake_bounded(
     // union box.
     let raw_input = inputs.first().and_then(|p| ingest::InputKind::from_path(p))
         == Some(ingest::InputKind::Raw);
-    match (raw_input, opts.raw) {
-        (true, Some(spec)) => drop(budget.plan(n, spec.dims, opts.bits, largest_file)?),
-        _ => budget.check_before_ingest(n, largest_file)?,
-    }
+    let group = match (raw_input, opts.raw) {
+        (true, Some(spec)) => budget.plan(n, spec.dims, opts.bits, largest_file)?.ingest_group,
+        _ => {
+            budget.check_before_ingest(n, largest_file)?;
+            1
+        }
+    };
     let mut clock = StageClock::new(obs);
 
-    // 1. Scan and spill, one file at a time (the union box is unknown until the end).
+    // 1. Scan and spill: `group` files at a time where the frame size is known up front (raw),
+    // else one at a time (a VDB frame's dense size is unknown until it is read).
     let t = clock.start(Stage::Ingest, n as u64);
     let mut spill = SpillCache::create(&budget.spill_dir(out), out)?;
     let mut totals = ScanTotals::default();
-    let seq = ingest::scan_sequence(inputs, &ingest_options(opts), 1, |f: OwnFrame| {
+    let seq = ingest::scan_sequence(inputs, &ingest_options(opts), group, |f: OwnFrame| {
         totals.add(&f.data);
         spill.push(&f)?;
         obs.advance(1);
@@ -256,7 +260,7 @@ pub fn bake_bounded(
     let report = MemoryReport {
         budget_bytes: budget.bytes,
         block_frames: b,
-        ingest_group: plan.ingest_group,
+        ingest_group: group,
         spill_bytes: spill.bytes(),
         distance_frame_reads,
         spill_bytes_read: spill.bytes_read,
