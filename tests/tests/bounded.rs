@@ -9,9 +9,9 @@ use std::time::{Duration, Instant};
 
 use cloudloop_tests::{bin, run, run_err, run_ok, tempdir, write_slow_frames, SLOW_DIMS};
 
-/// The process's own overhead beyond the budget (code, thread stacks, codec contexts): about
-/// 6 MiB measured (BENCHMARKS.md); twice that allowed.
-const OVERHEAD: u64 = 12 << 20;
+/// The process's own overhead beyond the budget (code, thread stacks, codec contexts, allocator
+/// slack): 6-12 MiB measured, flat in n (BENCHMARKS.md); the bench's goal allows 16 MiB.
+const OVERHEAD: u64 = 16 << 20;
 
 fn raw_dims() -> String {
     format!("{},{},{}", SLOW_DIMS[0], SLOW_DIMS[1], SLOW_DIMS[2])

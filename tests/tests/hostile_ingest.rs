@@ -183,6 +183,10 @@ fn union_box_beyond_the_memory_limit_is_refused_up_front() {
     assert!(e.contains("the union of the frames' active boxes"), "{e}");
     assert!(e.contains("CLOUDLOOP_MEMORY_LIMIT is 65536 bytes"), "{e}");
     assert!(e.contains("stretches the box most"), "{e}");
+    assert!(
+        e.contains("--memory BYTES bakes it in bounded memory"),
+        "{e}"
+    );
     assert!(!out.exists());
     let output = Command::new(bin(BAKE))
         .args([s(&frames), "-o", s(&out), "--interval", "1"])

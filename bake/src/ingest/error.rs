@@ -194,7 +194,8 @@ pub enum IngestError {
     "the union of the frames' active boxes {union_min:?}..{union_max:?} ({}x{}x{} voxels, \
      {frames} frames) needs about {needed} bytes ({frames} x {} voxels x 4 bytes, plus the \
      bake's working set), but {available_what} is {available} bytes; {} stretches the box \
-     most (its active box {stretch_min:?}..{stretch_max:?}; without it the box is {} voxels)",
+     most (its active box {stretch_min:?}..{stretch_max:?}; without it the box is {} voxels); \
+     cloudloop-bake --memory BYTES bakes it in bounded memory instead",
     dims[0], dims[1], dims[2], dims[0] * dims[1] * dims[2], stretcher.display(), without
 )]
 pub struct UnionTooLarge {

@@ -144,10 +144,12 @@ impl Budget {
 }
 
 /// Where a bake runs: `None` = in memory; else the bounded bake's budget. `--memory` or
-/// `--tmp` choose the bounded bake; otherwise it is chosen when the dense sequence, estimated
-/// from the input file sizes (raw: their voxel type; npy and VDB as if f32, VDB's sparse
-/// trees grow on densifying, which the in-memory path's union-box check catches), plus the
-/// matrices exceed the default budget, [`DEFAULT_SHARE`] of [`ingest::machine_memory`].
+/// `--tmp` choose the bounded bake; otherwise, for npy and raw inputs, it is chosen when the
+/// dense sequence, estimated from the input file sizes (raw: scaled by their voxel type; npy
+/// as if f32), plus the matrices exceed the default budget, [`DEFAULT_SHARE`] of
+/// [`ingest::machine_memory`]. VDB files say nothing of their dense size (sparse trees over a
+/// union box known only after reading them all): they bake in memory unless told otherwise,
+/// behind the in-memory path's union-box check, whose refusal names `--memory`.
 pub fn choose_path(inputs: &[PathBuf], opts: &BakeOptions) -> Result<Option<Budget>, BakeError> {
     let res = &opts.resources;
     let default = || -> Result<Budget, BakeError> {
@@ -173,6 +175,7 @@ pub fn choose_path(inputs: &[PathBuf], opts: &BakeOptions) -> Result<Option<Budg
         inputs.first().and_then(|p| InputKind::from_path(p)),
         opts.raw,
     ) {
+        (Some(InputKind::Vdb), _) => return Ok(None),
         (Some(InputKind::Raw), Some(spec)) => 4 / spec.ty.size() as u64,
         _ => 1,
     };

@@ -140,7 +140,11 @@ pub fn bake_bounded(
     let raw_input = inputs.first().and_then(|p| ingest::InputKind::from_path(p))
         == Some(ingest::InputKind::Raw);
     let group = match (raw_input, opts.raw) {
-        (true, Some(spec)) => budget.plan(n, spec.dims, opts.bits, largest_file)?.ingest_group,
+        (true, Some(spec)) => {
+            budget
+                .plan(n, spec.dims, opts.bits, largest_file)?
+                .ingest_group
+        }
         _ => {
             budget.check_before_ingest(n, largest_file)?;
             1
