@@ -8,7 +8,7 @@
 //! * the largest of the stages' working sets, one stage at a time: the ingest (`g` files in
 //!   flight, each its file bytes plus twice its frame), the distance stage (two blocks of `b`
 //!   frames, `2·b·f`) and the per-frame stage (one frame plus the encoder,
-//!   [`FrameEncoder::bytes_per_voxel`]).
+//!   `FrameEncoder::bytes_per_voxel`).
 //!
 //! Not counted: the fixed overhead of the process (code, thread stacks, the codec's contexts),
 //! a few MiB whatever the sequence (BENCHMARKS.md measures it).

@@ -10,11 +10,11 @@
 //!    D_ij has the bytes of the in-memory [`distance::distance_matrix`]. Row block `I` is read
 //!    once, then each later column block `J > I`: frames read back = `n + b·B(B-1)/2` with
 //!    `B = ⌈n/b⌉` blocks, about `n²/(2b)`; bytes read = that × 4·N. While a row block is
-//!    resident its frames' summaries are taken ([`pipeline::frame_summary`]: min, max, mean
+//!    resident its frames' summaries are taken ([`crate::pipeline::frame_summary`]: min, max, mean
 //!    over the union box), whose fold gives the density scale of the quantization.
 //! 3. **transitions**: the existing model on D (in memory: 24·n² bytes).
 //! 4. **frames**: each frame read back once and run through the per-frame stage
-//!    ([`pipeline::FrameEncoder`]: attenuation, quantization, chunked compression), streamed to
+//!    (`pipeline::FrameEncoder`: attenuation, quantization, chunked compression), streamed to
 //!    the package writer; then the writer's finish (atomic).
 //!
 //! The package is byte-identical to the in-memory bake's (tested). A new global quantity is a
@@ -35,8 +35,8 @@ use cloudloop_format::{EncodedChunk, FrameSummary, PackageWriter};
 use crate::distance::{self, DistancePlan};
 use crate::ingest::{self, OwnFrame};
 use crate::pipeline::{
-    self, check_options, frame_summary, ingest_options, metadata, summarise, BakeError,
-    BakeOptions, BakeSummary, FrameEncoder, Observer, Stage, StageClock,
+    check_options, frame_summary, ingest_options, metadata, summarise, BakeError, BakeOptions,
+    BakeSummary, FrameEncoder, Observer, Stage, StageClock,
 };
 use crate::transition;
 
@@ -275,6 +275,3 @@ pub fn bake_bounded(
     s.memory = Some(report);
     Ok(s)
 }
-
-#[doc(hidden)]
-pub use pipeline::bake_in_memory;
