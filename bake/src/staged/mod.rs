@@ -8,8 +8,8 @@
 //! 2. **distances** (eq. 1): D in blocks of `b` frames ([`budget::StagePlan`]), each block
 //!    computed by [`distance::distance_block`] under the plan of the whole sequence, so every
 //!    D_ij has the bytes of the in-memory [`distance::distance_matrix`]. Row block `I` is read
-//!    once, then each later column block `J > I`: frames read back = `n + b·B(B-1)/2` with
-//!    `B = ⌈n/b⌉` blocks, about `n²/(2b)`; bytes read = that × 4·N. While a row block is
+//!    once, then each later column block `J > I`: frames read back = `n + Σ_I (n - end_I)`
+//!    `≤ n + b·B(B-1)/2` with `B = ⌈n/b⌉` blocks, about `n²/(2b)`; bytes read = that × 4·N. While a row block is
 //!    resident its frames' summaries are taken ([`crate::pipeline::frame_summary`]: min, max, mean
 //!    over the union box), whose fold gives the density scale of the quantization.
 //! 3. **transitions**: the existing model on D (in memory: 24·n² bytes).
