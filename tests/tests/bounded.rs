@@ -1,7 +1,7 @@
 //! The bounded bake through the CLI (issue 15, part 1): `--memory` bounds the peak resident set
 //! (as the process itself reports it, VmHWM, and as `/usr/bin/time` does where installed), a
-//! budget too small is refused with the number, the spill cache of a SIGKILLed bake is removed
-//! by the next bake, and a full disk under `--tmp` is a clear error that leaves nothing behind.
+//! budget too small is refused with the number, the spill cache goes with a SIGTERMed bake and
+//! the one of a SIGKILLed bake with the next bake, and a full disk under `--tmp` is a clear error that leaves nothing behind.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -121,8 +121,29 @@ fn a_budget_below_the_need_is_refused_with_the_number() {
     assert!(String::from_utf8_lossy(&e.stderr).contains("a byte count"));
 }
 
+/// Starts a bounded bake with `args` and waits until its spill cache in `tmp` holds 4 MiB;
+/// returns the child and the cache's name.
+fn spilling_bake(args: &[&str], tmp: &Path) -> (std::process::Child, String) {
+    let child = Command::new(bin("cloudloop-bake"))
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let spill = format!(".c.cloudloop.spill.tmp-{}", child.id());
+    let start = Instant::now();
+    while std::fs::metadata(tmp.join(&spill)).map_or(0, |m| m.len()) < 4 << 20 {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "no spill cache appeared"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    (child, spill)
+}
+
 #[test]
-fn the_spill_cache_of_a_killed_bake_is_removed_by_the_next_bake() {
+fn the_spill_cache_goes_on_sigterm_and_after_sigkill_with_the_next_bake() {
     let dir = tempdir();
     let frames = dir.path().join("frames");
     let tmp = dir.path().join("tmp");
@@ -144,22 +165,17 @@ fn the_spill_cache_of_a_killed_bake_is_removed_by_the_next_bake() {
         &t,
         "-q",
     ];
-    let mut child = Command::new(bin("cloudloop-bake"))
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
+    // SIGTERM: the signal cleanup removes it with the other live temporary files.
+    let (mut child, _) = spilling_bake(&args, &tmp);
+    let term = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
         .unwrap();
-    let spill = format!(".c.cloudloop.spill.tmp-{}", child.id());
-    let start = Instant::now();
-    // Kill it once the spill cache holds a few frames.
-    while std::fs::metadata(tmp.join(&spill)).map_or(0, |m| m.len()) < 4 << 20 {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "no spill cache appeared"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    assert!(term.success());
+    assert!(!child.wait().unwrap().success());
+    assert_eq!(names(&tmp), Vec::<String>::new());
+    // SIGKILL: nothing can clean up; the next bake does.
+    let (mut child, spill) = spilling_bake(&args, &tmp);
     child.kill().unwrap();
     child.wait().unwrap();
     assert_eq!(names(&tmp), [spill]);
