@@ -1,7 +1,8 @@
 //! The bounded bake through the CLI (issue 15, part 1): `--memory` bounds the peak resident set
 //! (as the process itself reports it, VmHWM, and as `/usr/bin/time` does where installed), a
 //! budget too small is refused with the number, the spill cache goes with a SIGTERMed bake and
-//! the one of a SIGKILLed bake with the next bake, and a full disk under `--tmp` is a clear error that leaves nothing behind.
+//! the one of a SIGKILLed bake with the next bake, and a full disk under `--tmp` is a clear
+//! error that leaves nothing behind.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
