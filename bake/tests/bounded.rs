@@ -67,7 +67,7 @@ fn names(dir: &Path) -> Vec<String> {
     v
 }
 
-/// Bakes `inputs` in memory and bounded with room for `blocks` × 2 frames each; all equal.
+/// Bakes `inputs` in memory and bounded with room for `rooms` frames each; all equal.
 fn assert_identical(
     inputs: &[PathBuf],
     opts: &BakeOptions,
@@ -114,9 +114,9 @@ fn bounded_raw_bakes_equal_the_in_memory_bake_for_every_block_size() {
     let dir = tempfile::tempdir().unwrap();
     let frames: Vec<Vec<f32>> = (0..40).map(raw_frame).collect();
     let inputs = write_frames(dir.path(), &frames);
-    // 3 frames of room: one frame per block (the encoder needs 3); 10: 5; 90: all 40 at once.
-    let blocks = assert_identical(&inputs, &options(), FRAME, &[3, 10, 29, 90]);
-    assert_eq!(blocks, [1, 5, 14, 40]);
+    // 5 frames of room: one frame per block (the per-frame stage takes 3); 10: 3; 90: all 40.
+    let blocks = assert_identical(&inputs, &options(), FRAME, &[5, 10, 29, 90]);
+    assert_eq!(blocks, [1, 3, 13, 40]);
 }
 
 #[test]
@@ -126,8 +126,8 @@ fn bounded_bakes_of_huge_values_take_the_same_f64_path() {
     frames[5][100] = 3e30;
     let inputs = write_frames(dir.path(), &frames);
     assert_eq!(
-        assert_identical(&inputs, &options(), FRAME, &[3, 8, 40]),
-        [1, 4, 12]
+        assert_identical(&inputs, &options(), FRAME, &[5, 8, 40]),
+        [1, 2, 12]
     );
 }
 
@@ -139,7 +139,7 @@ fn bounded_vdb_bakes_equal_the_in_memory_bake() {
     // The union box of the plume sample: 30 x 30 x 38 voxels; its largest file takes about
     // 4 frames, so the smallest budget has room for 6.
     let blocks = assert_identical(&inputs, &opts, 4 * 30 * 30 * 38, &[6, 11, 100]);
-    assert_eq!(blocks, [3, 5, 45]);
+    assert_eq!(blocks, [1, 4, 45]);
 }
 
 #[test]

@@ -5,10 +5,12 @@
 //! * the n² matrices D, D′ and F of the transition model: [`matrix_bytes`] = 24·n², resident
 //!   from the distance stage on;
 //! * the spill buffer, [`super::spill::SCRATCH_BYTES`];
-//! * the largest of the stages' working sets, one stage at a time: the ingest (`g` files in
-//!   flight, each its file bytes plus twice its frame), the distance stage (two blocks of `b`
-//!   frames, `2·b·f`) and the per-frame stage (one frame plus the encoder,
-//!   `FrameEncoder::bytes_per_voxel`).
+//! * the larger of the ingest (`g` files in flight, each its file bytes plus twice its frame)
+//!   and the distance stage (two blocks of `b` frames, `2·b·f`) together with the per-frame
+//!   stage (one frame plus the encoder, `FrameEncoder::bytes_per_voxel`): the two are counted
+//!   as resident at once, because the allocator need not return the blocks' memory to the
+//!   system before the per-frame stage allocates its own (measured: counting them one at a
+//!   time let the peak exceed the budget by about the per-frame stage).
 //!
 //! Not counted: the fixed overhead of the process (code, thread stacks, the codec's contexts),
 //! a few MiB whatever the sequence (BENCHMARKS.md measures it).
@@ -111,16 +113,16 @@ impl Budget {
         let fixed = matrix_bytes(n).saturating_add(SCRATCH_BYTES as u64);
         let ingest_one = largest_file.saturating_add(2 * frame);
         let encode = frame + voxels * FrameEncoder::bytes_per_voxel(bits);
-        let least = ingest_one.max(2 * frame).max(encode);
+        let least = ingest_one.max(2 * frame + encode);
         let needed = fixed.saturating_add(least);
         if needed > self.bytes {
             return Err(self.refuse(
                 needed,
                 format!(
                     "{n} frames of {}x{}x{} voxels: 24·n² = {} bytes for the n² matrices D, D′ \
-                     and F, and {least} bytes for the largest stage working set (two frames \
-                     of {frame} bytes for the distance blocks, one frame and its encoder, or \
-                     one input file and its frame)",
+                     and F, and {least} bytes for the stages' working set (two frames of \
+                     {frame} bytes for the distance blocks with one frame and its encoder, or \
+                     one input file and twice its frame)",
                     dims[0],
                     dims[1],
                     dims[2],
@@ -129,10 +131,11 @@ impl Budget {
             ));
         }
         let room = self.bytes - fixed;
-        let block_frames = if room / frame.max(1) >= n as u64 {
+        let blocks_room = room - encode;
+        let block_frames = if blocks_room / frame.max(1) >= n as u64 {
             n
         } else {
-            ((room / (2 * frame.max(1))) as usize).clamp(1, n)
+            ((blocks_room / (2 * frame.max(1))) as usize).clamp(1, n)
         };
         let ingest_group =
             ((room / ingest_one.max(1)) as usize).clamp(1, rayon::current_num_threads().max(1));
@@ -209,8 +212,9 @@ mod tests {
             .plan(64, dims, 8, 1000)
             .unwrap_err()
             .to_string();
-        // The per-frame stage is the largest: the frame, L and two planes with their chunks.
-        let needed = matrix_bytes(64) + SCRATCH_BYTES as u64 + (1000 + 2 * frame).max(3 * frame);
+        // Two block frames with the per-frame stage (the frame, L and two planes with their
+        // chunks: 3 frames) exceed one input file and twice its frame.
+        let needed = matrix_bytes(64) + SCRATCH_BYTES as u64 + (1000 + 2 * frame).max(5 * frame);
         assert!(e.contains(&format!("at least {needed} bytes")), "{e}");
         assert!(e.contains("--memory of 1048576 bytes"), "{e}");
         assert!(e.contains("64 frames of 64x64x64 voxels"), "{e}");
@@ -229,9 +233,10 @@ mod tests {
         let dims = [32, 32, 32];
         let frame = 4 * 32u64.pow(3);
         let fixed = matrix_bytes(100) + SCRATCH_BYTES as u64;
-        let p = budget(fixed + 10 * frame).plan(100, dims, 8, 0).unwrap();
+        // 3 frames for the per-frame stage, the rest for two blocks.
+        let p = budget(fixed + 13 * frame).plan(100, dims, 8, 0).unwrap();
         assert_eq!(p.block_frames, 5);
-        let p = budget(fixed + 100 * frame).plan(100, dims, 8, 0).unwrap();
+        let p = budget(fixed + 103 * frame).plan(100, dims, 8, 0).unwrap();
         assert_eq!(p.block_frames, 100);
     }
 }
