@@ -24,6 +24,22 @@ pub const AUTO_PERCENTILE: f64 = 0.95;
 /// K for `--extinction auto` (see the module docs) from the frames (`dims` each, x fastest)
 /// and the unit vector toward the sun.
 pub fn auto_extinction(frames: &[Vec<f32>], dims: [usize; 3], sun: [f32; 3]) -> f32 {
+    let mut depths: Vec<f64> = frames
+        .par_iter()
+        .flat_map_iter(|f| {
+            let mut d = Vec::new();
+            column_depths(f, dims, sun, &mut d);
+            d
+        })
+        .collect();
+    extinction_from_depths(&mut depths)
+}
+
+/// Appends to `out` the column optical depth toward the sun per unit K of every column of
+/// `frame` (`dims`, x fastest) that holds density (see the module docs). A frame's own box
+/// gives the same values as the union box (the columns outside it are empty), so the bounded
+/// bake collects them as it reads each frame once.
+pub fn column_depths(frame: &[f32], dims: [usize; 3], sun: [f32; 3], out: &mut Vec<f64>) {
     let s = sun.map(f64::from);
     let a = (0..3)
         .rev()
@@ -36,20 +52,23 @@ pub fn auto_extinction(frames: &[Vec<f32>], dims: [usize; 3], sun: [f32; 3]) -> 
         1 => (0, 2),
         _ => (1, 2),
     };
-    let mut depths: Vec<f64> = frames
-        .par_iter()
-        .flat_map_iter(|f| {
-            (0..dims[v]).flat_map(move |jv| {
-                (0..dims[u]).filter_map(move |ju| {
-                    let base = ju * strides[u] + jv * strides[v];
-                    let sum: f64 = (0..dims[a])
-                        .map(|k| f64::from(f[base + k * strides[a]]))
-                        .sum();
-                    (sum > 0.0).then_some(sum * ell)
-                })
-            })
-        })
-        .collect();
+    for jv in 0..dims[v] {
+        for ju in 0..dims[u] {
+            let base = ju * strides[u] + jv * strides[v];
+            let sum: f64 = (0..dims[a])
+                .map(|k| f64::from(frame[base + k * strides[a]]))
+                .sum();
+            if sum > 0.0 {
+                out.push(sum * ell);
+            }
+        }
+    }
+}
+
+/// K from every column depth of the sequence (any order; reordered in place): the one that
+/// gives the [`AUTO_PERCENTILE`] of them the depth [`AUTO_DEPTH`], rounded to 3 significant
+/// digits; [`crate::pipeline::DEFAULT_EXTINCTION`] when there is none.
+pub fn extinction_from_depths(depths: &mut [f64]) -> f32 {
     if depths.is_empty() {
         return DEFAULT_EXTINCTION;
     }

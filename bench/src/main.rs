@@ -53,6 +53,14 @@ pub struct Config {
     pub only_skylight: bool,
     /// `--only viewer`: the GPU viewer section alone (it makes its own inputs).
     pub only_viewer: bool,
+    /// The bounded bake: frame counts at side `bounded_side` under `bounded_budget` bytes, and
+    /// (frames, side, budget) of the sequence larger than its budget.
+    pub bounded_counts: Vec<usize>,
+    pub bounded_side: usize,
+    pub bounded_budget: u64,
+    pub bounded_big: (usize, usize, u64),
+    /// `--only bounded`: the machine limits and the bounded-bake sections alone.
+    pub only_bounded: bool,
 }
 
 impl Config {
@@ -72,6 +80,11 @@ impl Config {
             only_build_step: false,
             only_skylight: false,
             only_viewer: false,
+            bounded_counts: vec![64, 128, 256],
+            bounded_side: 32,
+            bounded_budget: 32 << 20,
+            bounded_big: (256, 64, 64 << 20),
+            only_bounded: false,
         }
     }
     fn full() -> Config {
@@ -90,8 +103,22 @@ impl Config {
             only_build_step: false,
             only_skylight: false,
             only_viewer: false,
+            bounded_counts: vec![64, 128, 256, 512, 1024],
+            bounded_side: 64,
+            bounded_budget: 64 << 20,
+            bounded_big: (big_frames(), 128, 2 << 30),
+            only_bounded: false,
         }
     }
+}
+
+/// Frames of `--full`'s sequence larger than its budget (1024 of 128³, 8 GiB of f32, plus as
+/// much spill cache): `CLOUDLOOP_BENCH_BIG_FRAMES` lowers it where disk is short.
+fn big_frames() -> usize {
+    std::env::var("CLOUDLOOP_BENCH_BIG_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1024)
 }
 
 fn samples_dir() -> Option<PathBuf> {
@@ -114,13 +141,15 @@ fn sky_samples() -> Vec<PathBuf> {
 }
 
 const USAGE: &str =
-    "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer]
+    "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer
+                       | --only bounded]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
   --only skylight    the machine limits and the skylight section only (samples/, plus the
                      sample folders listed in CLOUDLOOP_BENCH_SKY_SAMPLES, colon-separated)
   --only viewer      the GPU viewer (cloudloop-view --headless) against the CPU renderer only
+  --only bounded     the machine limits and the bounded-bake (--memory) sections only
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -154,9 +183,10 @@ fn main() -> ExitCode {
         Some("build-step") => cfg.only_build_step = true,
         Some("skylight") => cfg.only_skylight = true,
         Some("viewer") => cfg.only_viewer = true,
+        Some("bounded") => cfg.only_bounded = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight and viewer\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer and bounded\n{USAGE}"
             );
             return ExitCode::from(2);
         }
@@ -222,6 +252,11 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         r.summary();
         return r.take_write_error().map_or(Ok(()), Err);
     }
+    if cfg.only_bounded {
+        ctx.bounded(&mut r)?;
+        r.summary();
+        return Ok(());
+    }
     ctx.workload(&mut r)?;
     if cfg.only_build_step {
         ctx.write_workload(&mut r)?;
@@ -249,6 +284,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     viewer::run(&mut r, &bins.bake, tmp.path(), samples.as_deref())?;
     ctx.scaling(&mut r)?;
     ctx.build_step(&mut r)?;
+    ctx.bounded(&mut r)?;
 
     r.summary();
     r.section("end");

@@ -9,6 +9,7 @@
 mod attenuation;
 mod bake;
 mod blend;
+mod bounded;
 mod build_step;
 mod distance;
 mod embed;
