@@ -11,7 +11,8 @@ use cloudloop_bake::ingest::{self, IngestOptions};
 use cloudloop_bake::{attenuation, pipeline};
 use cloudloop_player::{Player, PlayerOptions};
 use cloudloop_preview::{
-    self as render, linear_to_srgb8, Camera, Lighting, RenderScratch, RenderSettings, Volume,
+    self as render, display_to_srgb8, Camera, Lighting, RenderScratch, RenderSettings, ToneMap,
+    TwoLobePhase, Volume,
 };
 
 use crate::child;
@@ -34,10 +35,11 @@ fn save(name: &str, rgb8: &[u8]) {
     }
 }
 
-fn srgb(linear: &[f32], exposure: f32) -> Vec<u8> {
+/// What `cloudloop-play render` shows: exposure, tone map, sRGB.
+fn srgb(linear: &[f32], s: &RenderSettings) -> Vec<u8> {
     linear
         .iter()
-        .map(|&v| linear_to_srgb8(v * exposure))
+        .map(|&v| display_to_srgb8(v * s.exposure, s.tone_map))
         .collect()
 }
 
@@ -93,6 +95,7 @@ pub fn workload(r: &mut Report, pkg: &Path, full: bool) -> anyhow::Result<()> {
         density: &density,
         dims,
         voxel_size: meta.voxel_size,
+        skylight: None,
     };
     let mut scratch = RenderScratch::new();
     let (mut img_p, mut img_m) = (vec![0f32; SIZE * SIZE * 3], vec![0f32; SIZE * SIZE * 3]);
@@ -118,10 +121,7 @@ pub fn workload(r: &mut Report, pkg: &Path, full: bool) -> anyhow::Result<()> {
     if let Some(e) = err {
         bail!("rendering frame {source} of {}: {e}", pkg.display());
     }
-    let (s_p, s_m) = (
-        srgb(&img_p, settings.exposure),
-        srgb(&img_m, settings.exposure),
-    );
+    let (s_p, s_m) = (srgb(&img_p, &settings), srgb(&img_m, &settings));
     save("workload_precomputed.png", &s_p);
     save("workload_raymarch.png", &s_m);
     let psnr8 = render::psnr(&s_p, &s_m)?;
@@ -233,17 +233,21 @@ pub fn vdb(r: &mut Report, samples: &Path, tmp: &Path) -> anyhow::Result<()> {
         sun_color: [four_pi; 3],
         sky_top: [0.0; 3],
         sky_horizon: [0.0; 3],
-        ambient: [0.0; 3],
+        sky_radiance: [0.0; 3],
+        sky_light: false,
         extinction: k,
         albedo,
-        hg_g: 0.0,
+        phase: TwoLobePhase::ISOTROPIC,
+        multiple_scattering: None,
         exposure: 1.0,
+        tone_map: ToneMap::Clamp,
     };
     let cam = Camera::framing(dims, vs);
     let vol = Volume {
         density,
         dims,
         voxel_size: vs,
+        skylight: None,
     };
     let mut scratch = RenderScratch::new();
     let (mut img_p, mut img_m) = (vec![0f32; SIZE * SIZE * 3], vec![0f32; SIZE * SIZE * 3]);

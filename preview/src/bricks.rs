@@ -45,6 +45,7 @@ impl BrickMap {
             density,
             dims,
             voxel_size: [1.0; 3],
+            skylight: None,
         }
         .validate()?;
         let bdims = dims.map(|n| (n + 1).div_ceil(BRICK));

@@ -1,4 +1,5 @@
-//! cloudloop-preview: the preview renderer, single scattering of sunlight in a density volume.
+//! cloudloop-preview: the preview renderer of a density volume lit by the sun (single and
+//! multiple scattering) and the sky, from the package's precomputed channels.
 //!
 //! Everything works on plain slices; the grid conventions (index space, trilinear sampling, the
 //! support box, ray–box clipping) are those of [`cloudloop_format::grid`], used here. The volume is a dense `f32` grid, x fastest
@@ -14,13 +15,17 @@
 //!
 //! ```text
 //! σ = K ρ(p),  a = 1 - exp(-σ Δ)
-//! C += T · a · albedo · (sun_color · phase_HG(s · d) · L(p) + ambient)
+//! C += T · a · albedo · in_scattered(L(p), S(p))       (shading::SampleShading)
 //! T *= 1 - a                          (stop when T < 1e-3)
 //! C += T · sky(d)                     (at the end of the ray)
+//! in_scattered = E_sun Σ_{i<k} b^i p(θ, c^i g) L^{a^i}  +  L_sky S / 2
 //! ```
 //!
 //! `a` is the exact in-segment extinction, so for small `σΔ` the in-scattered term is
-//! `sun_color · phase · albedo · K ρ · L · T · Δ`. `L(p)` is the sun's attenuation
+//! `in_scattered · albedo · K ρ · T · Δ`. The terms (sun with Wrenninge's multiple-scattering
+//! octaves, two-lobe HG phase; sky light through the baked sky visibility `S`) are documented
+//! in [`shading`]; the 8-bit image is `srgb(tone_map(exposure · C))` with the ACES fitted
+//! curve by default ([`image::aces_fitted`]). `L(p)` is the sun's attenuation
 //! `exp(-tau(p))`: trilinear from a precomputed per-voxel field ([`Lighting::Precomputed`],
 //! clamped to the edge voxels outside the grid), or marched toward the sun at every sample
 //! ([`Lighting::Raymarch`], the baseline "without precomputation").
@@ -30,8 +35,9 @@
 //! no allocation per ray.
 //!
 //! Modules: [`camera`] (the pinhole camera and the default framing), [`settings`] (image size,
-//! optical parameters, lighting, the volume), [`bricks`] (empty-space skipping), [`march`] (the
-//! camera and light marches, [`RenderScratch`]), [`image`] (sRGB encoding and PSNR). Image
+//! optical parameters, lighting, the volume), [`shading`] (the lighting model of one sample,
+//! term by term), [`bricks`] (empty-space skipping), [`march`] (the camera and light marches,
+//! [`RenderScratch`]), [`image`] (tone map, sRGB encoding, PSNR, SSIM). Image
 //! *files* (PNG, GIF) are written by the binaries through `cloudloop-cli`.
 //!
 //! The crate depends on `cloudloop-format` (grid geometry), `glam`, `rayon` and `thiserror`: no
@@ -43,12 +49,17 @@ pub mod camera;
 pub mod image;
 pub mod march;
 pub mod settings;
+pub mod shading;
 
 pub use bricks::{BrickMap, BRICK};
 pub use camera::Camera;
-pub use image::{linear_to_srgb8, psnr, PsnrSample};
-pub use march::{phase_hg, render, render_linear, RenderScratch, MIN_TRANSMITTANCE};
-pub use settings::{check_image_size, Lighting, RenderSettings, Volume, MAX_IMAGE_SIDE};
+pub use image::{aces_fitted, display_to_srgb8, linear_to_srgb8, psnr, ssim, PsnrSample};
+pub use march::{render, render_linear, RenderScratch, MIN_TRANSMITTANCE};
+pub use settings::{
+    check_image_size, Lighting, Octaves, RenderSettings, ToneMap, TwoLobePhase, Volume,
+    MAX_IMAGE_SIDE,
+};
+pub use shading::{phase_hg, phase_two_lobe, SampleShading, MAX_OCTAVES};
 
 /// Errors of the renderer and of [`psnr`].
 #[derive(Debug, thiserror::Error)]

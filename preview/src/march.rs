@@ -1,6 +1,6 @@
-//! The marches: camera rays through the volume (single scattering, early termination, brick
-//! skipping) and, for [`Lighting::Raymarch`], a light march toward the sun at every sample.
-//! See the crate docs for the equations.
+//! The marches: camera rays through the volume (early termination, brick skipping), shaded per
+//! sample by [`crate::shading`], and, for [`Lighting::Raymarch`], a light march toward the sun at
+//! every sample. See the crate docs for the equations.
 
 use cloudloop_format::grid;
 use glam::Vec3;
@@ -8,8 +8,9 @@ use rayon::prelude::*;
 
 use crate::bricks::{BrickMap, BRICK};
 use crate::camera::Camera;
-use crate::image::linear_to_srgb8;
+use crate::image::display_to_srgb8;
 use crate::settings::{Lighting, RenderSettings, Volume};
+use crate::shading::SampleShading;
 use crate::RenderError;
 
 /// How far the camera may be from the volume's centre, in volume diagonals: beyond that an f32
@@ -58,7 +59,7 @@ impl RenderScratch {
     }
 
     /// Renders 8-bit sRGB (`width * height * 3` bytes, rows top to bottom) into `out`:
-    /// `srgb(clamp(exposure * linear, 0, 1))`.
+    /// `srgb(tone_map(exposure * linear))` ([`crate::image::display_to_srgb8`]).
     pub fn render(
         &mut self,
         volume: Volume<'_>,
@@ -69,12 +70,12 @@ impl RenderScratch {
     ) -> Result<(), RenderError> {
         let kernel = self.prepare(volume, camera, lighting, settings, out.len())?;
         let w = settings.width;
-        let exposure = settings.exposure;
+        let (exposure, tone) = (settings.exposure, settings.tone_map);
         out.par_chunks_mut(w * 3).enumerate().for_each(|(py, row)| {
             for px in 0..w {
                 let c = kernel.pixel(px, py) * exposure;
                 for k in 0..3 {
-                    row[3 * px + k] = linear_to_srgb8(c[k]);
+                    row[3 * px + k] = display_to_srgb8(c[k], tone);
                 }
             }
         });
@@ -171,6 +172,7 @@ impl RenderScratch {
         let (lo, hi) = grid::support(volume.dims);
         Ok(Kernel {
             density: volume.density,
+            skylight: volume.skylight,
             dims: volume.dims,
             bricks: &self.bricks,
             light,
@@ -183,8 +185,6 @@ impl RenderScratch {
             up: right.cross(forward) * tan_half,
             lo: Vec3::from_array(lo),
             hi: Vec3::from_array(hi),
-            sun_color: Vec3::from_array(settings.sun_color),
-            ambient: Vec3::from_array(settings.ambient),
         })
     }
 }
@@ -199,6 +199,7 @@ enum Light<'a> {
 #[derive(Debug)]
 struct Kernel<'a> {
     density: &'a [f32],
+    skylight: Option<&'a [f32]>,
     dims: [usize; 3],
     bricks: &'a BrickMap,
     light: Light<'a>,
@@ -215,14 +216,6 @@ struct Kernel<'a> {
     /// Density support box in index space.
     lo: Vec3,
     hi: Vec3,
-    sun_color: Vec3,
-    ambient: Vec3,
-}
-
-/// Henyey–Greenstein phase function `(1 - g²) / (4π (1 + g² - 2 g cos θ)^{3/2})`.
-pub fn phase_hg(cos_theta: f32, g: f32) -> f32 {
-    let denom = (1.0 + g * g - 2.0 * g * cos_theta).max(1e-12);
-    (1.0 - g * g) / (4.0 * std::f32::consts::PI * denom * denom.sqrt())
 }
 
 impl Kernel<'_> {
@@ -303,6 +296,15 @@ impl Kernel<'_> {
         }
     }
 
+    /// Sky visibility at `p` (1 without a skylight channel: unshadowed sky light).
+    #[inline]
+    fn sky_visibility_at(&self, p: Vec3) -> f32 {
+        match self.skylight {
+            Some(s) => grid::sample_trilinear_clamped(s, self.dims, p.to_array()),
+            None => 1.0,
+        }
+    }
+
     fn pixel(&self, px: usize, py: usize) -> Vec3 {
         let s = self.settings;
         let x = 2.0 * (px as f32 + 0.5) / s.width as f32 - 1.0;
@@ -313,15 +315,20 @@ impl Kernel<'_> {
         let Some((t0, t1)) = ray_box(self.eye, d, self.lo, self.hi) else {
             return sky;
         };
-        let phase = phase_hg(d.dot(self.sun), s.hg_g);
-        let sun = self.sun_color * phase;
+        let shading = SampleShading::new(s, d.dot(self.sun));
+        let sky_on = shading.has_sky();
         let (k, albedo, step) = (s.extinction, s.albedo, s.step);
         let mut trans = 1.0f32;
         let mut color = Vec3::ZERO;
         self.march(self.eye, d, t0, t1, step, |p, rho| {
             let a = 1.0 - (-k * rho * step).exp();
             let l = self.light_at(p);
-            color += (sun * l + self.ambient) * (trans * a * albedo);
+            let sv = if sky_on {
+                self.sky_visibility_at(p)
+            } else {
+                0.0
+            };
+            color += shading.in_scattered(l, sv) * (trans * a * albedo);
             trans *= 1.0 - a;
             trans >= MIN_TRANSMITTANCE
         });
@@ -360,6 +367,7 @@ pub fn render(
             density,
             dims,
             voxel_size,
+            skylight: None,
         },
         camera,
         lighting,
@@ -384,6 +392,7 @@ pub fn render_linear(
             density,
             dims,
             voxel_size,
+            skylight: None,
         },
         camera,
         lighting,
@@ -490,8 +499,9 @@ mod tests {
             width: 64,
             height: 64,
             sun_direction: [1.0, 0.0, 0.0],
-            hg_g: 0.0,
-            ambient: [0.0; 3],
+            phase: crate::TwoLobePhase::ISOTROPIC,
+            sky_light: false,
+            multiple_scattering: None,
             sky_top: [0.0; 3],
             sky_horizon: [0.0; 3],
             extinction: 0.3,
@@ -546,6 +556,7 @@ mod tests {
             density: &rho,
             dims: [n; 3],
             voxel_size: [1.0; 3],
+            skylight: None,
         };
         scratch
             .render_linear(vol, &cam, Lighting::Precomputed(&l), &settings, &mut a)
@@ -594,6 +605,7 @@ mod tests {
             density: &rho,
             dims: [n; 3],
             voxel_size: [1.0; 3],
+            skylight: None,
         };
         let mut fast = vec![0.0f32; 48 * 40 * 3];
         let mut scratch = RenderScratch::new();
@@ -806,20 +818,166 @@ mod tests {
         assert!(psnr(&out[..3], &out[..4]).is_err());
     }
 
+    /// The package's quantization of `L` (FORMAT.md: `value = q · scale`, `scale = 1 / qmax`,
+    /// q rounded to nearest).
+    fn quantized(l: &[f32], bits: u32) -> Vec<f32> {
+        let qmax = ((1u32 << bits) - 1) as f32;
+        l.iter().map(|&v| (v * qmax + 0.5).floor() / qmax).collect()
+    }
+
+    /// The multiple-scattering octaves read `L^{1/4}` deep in the shadow: from today's 8-bit
+    /// linear `L` they band (whole regions where `L` rounds to 0 or to 1/255), from the 16-bit
+    /// `L` of `--attenuation-bits 16` they do not. Compared in display codes (tone-mapped sRGB)
+    /// against the unquantized `L`, sun only (the sky term would hide the shadow).
     #[test]
-    fn phase_function_normalised() {
-        for g in [-0.5f32, 0.0, 0.3, 0.8] {
-            // ∫ p dω = 2π ∫_{-1}^{1} p(μ) dμ = 1
-            let m = 20000;
-            let integral: f64 = (0..m)
-                .map(|i| {
-                    let mu = -1.0 + 2.0 * (i as f64 + 0.5) / m as f64;
-                    f64::from(phase_hg(mu as f32, g)) * 2.0 / m as f64
-                })
-                .sum::<f64>()
-                * 2.0
-                * std::f64::consts::PI;
-            assert!((integral - 1.0).abs() < 1e-3, "g {g}: {integral}");
-        }
+    fn octaves_do_not_band_with_16_bit_attenuation() {
+        // τ through the ball's diameter: 2 · 10.5 · 0.5 = 10.5 (16-bit L resolves τ < 11.8).
+        let n = 32;
+        let rho = ball(n, 10.0, 1.0);
+        let sun = normalize3([1.0, 0.3, 0.4]);
+        let settings = RenderSettings {
+            width: 96,
+            height: 96,
+            sun_direction: sun,
+            extinction: 0.5,
+            sky_light: false,
+            ..RenderSettings::default()
+        };
+        let l = attenuation_reference(&rho, [n; 3], sun, settings.extinction, 0.1);
+        let deep = l
+            .iter()
+            .zip(&rho)
+            .filter(|(&l, &r)| r > 0.0 && l < 0.5 / 255.0)
+            .count();
+        assert!(
+            deep > 500,
+            "the test needs a deep shadow: {deep} voxels with L < 1/510"
+        );
+        // Looking at the shadowed side, from the side opposite the sun.
+        let c = (n as f32 - 1.0) * 0.5;
+        let cam = Camera {
+            eye: [c - 2.6 * n as f32, c - 1.2 * n as f32, c + 0.6 * n as f32],
+            target: [c, c, c],
+            up: [0.0, 0.0, 1.0],
+            fov_y_deg: 40.0,
+        };
+        let vol = Volume {
+            density: &rho,
+            dims: [n; 3],
+            voxel_size: [1.0; 3],
+            skylight: None,
+        };
+        let mut scratch = RenderScratch::new();
+        let mut draw = |l: &[f32]| {
+            let mut img = vec![0u8; 96 * 96 * 3];
+            scratch
+                .render(vol, &cam, Lighting::Precomputed(l), &settings, &mut img)
+                .unwrap();
+            img
+        };
+        let exact = draw(&l);
+        let err = |img: &[u8]| {
+            let d: Vec<i32> = img
+                .iter()
+                .zip(&exact)
+                .map(|(&a, &b)| (i32::from(a) - i32::from(b)).abs())
+                .collect();
+            (
+                *d.iter().max().unwrap(),
+                d.iter().filter(|&&v| v >= 3).count(),
+            )
+        };
+        let (max8, bad8) = err(&draw(&quantized(&l, 8)));
+        let (max16, bad16) = err(&draw(&quantized(&l, 16)));
+        println!(
+            "8-bit L: max {max8} codes, {bad8} values off by >= 3; 16-bit L: max {max16}, {bad16}"
+        );
+        assert!(max16 <= 1, "16-bit L: off by {max16} codes");
+        assert!(
+            max8 >= 3 && bad8 > 100,
+            "8-bit L bands: max {max8}, {bad8} values off by >= 3"
+        );
+    }
+    /// Each term does what it is for, on a ball lit from above and seen from the side: the
+    /// octaves add light and most of it (relatively) to the shadowed lower half; a sky
+    /// visibility S (here the transmittance straight up, a stand-in for the baked channel)
+    /// darkens the base against unshadowed sky light; no term leaves the top darker than the base.
+    #[test]
+    fn terms_light_the_top_and_the_octaves_fill_the_shadow() {
+        let n = 32;
+        let rho = ball(n, 11.0, 1.0);
+        let up = [0.0, 0.0, 1.0];
+        let base = RenderSettings {
+            width: 64,
+            height: 64,
+            sun_direction: up,
+            extinction: 0.4,
+            tone_map: crate::ToneMap::Clamp,
+            sky_top: [0.0; 3],
+            sky_horizon: [0.0; 3],
+            ..RenderSettings::default()
+        };
+        let l = attenuation_reference(&rho, [n; 3], up, base.extinction, 0.1);
+        let cam = side_camera(n);
+        let halves = |settings: &RenderSettings, sky: Option<&[f32]>| -> (f64, f64) {
+            let vol = Volume {
+                density: &rho,
+                dims: [n; 3],
+                voxel_size: [1.0; 3],
+                skylight: sky,
+            };
+            let mut img = vec![0.0f32; 64 * 64 * 3];
+            RenderScratch::new()
+                .render_linear(vol, &cam, Lighting::Precomputed(&l), settings, &mut img)
+                .unwrap();
+            // The cloud's light (black background) in the upper and lower thirds of the ball's
+            // disc (rows 18 to 46).
+            let (mut top, mut bottom) = (0.0f64, 0.0f64);
+            for py in 0..64 {
+                for px in 24..40 {
+                    let v = f64::from(img[3 * (px + 64 * py)]);
+                    if (19..27).contains(&py) {
+                        top += v;
+                    } else if (37..45).contains(&py) {
+                        bottom += v;
+                    }
+                }
+            }
+            (top, bottom)
+        };
+        let sun_only = RenderSettings {
+            sky_light: false,
+            multiple_scattering: None,
+            ..base.clone()
+        };
+        let with_ms = RenderSettings {
+            sky_light: false,
+            ..base.clone()
+        };
+        let (t1, b1) = halves(&sun_only, None);
+        let (t2, b2) = halves(&with_ms, None);
+        assert!(t1 > 2.0 * b1, "sun only: top {t1} bottom {b1}");
+        assert!(
+            t2 > t1 && b2 > b1,
+            "octaves add light: {t1}->{t2}, {b1}->{b2}"
+        );
+        assert!(
+            b2 / b1 > t2 / t1,
+            "octaves fill the shadow most: top x{} bottom x{}",
+            t2 / t1,
+            b2 / b1
+        );
+        let (t3, b3) = halves(&base, None);
+        let (t4, b4) = halves(&base, Some(&l));
+        assert!(t3 > t2 && b3 > b2, "sky light adds light");
+        assert!(
+            b4 < b3 && t4 <= t3,
+            "shadowed sky light darkens: top {t3}->{t4}, bottom {b3}->{b4}"
+        );
+        assert!(
+            (b3 - b4) / b3 > (t3 - t4) / t3,
+            "the base loses more sky light than the top"
+        );
+        assert!(t4 > b4);
     }
 }

@@ -15,7 +15,9 @@ use cloudloop_cli::paths::{
 };
 use cloudloop_cli::{note, parse_size, parse_vec3, Usage};
 use cloudloop_player::{Player, PlayerOptions};
-use cloudloop_preview::{Camera, Lighting, RenderScratch, RenderSettings, Volume};
+use cloudloop_preview::{
+    Camera, Lighting, Octaves, RenderScratch, RenderSettings, ToneMap, Volume,
+};
 
 use super::stream::BlendArg;
 
@@ -25,6 +27,14 @@ pub enum LightingArg {
     Precomputed,
     /// March toward the sun at every sample (the baseline without precomputation).
     Raymarch,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ToneMapArg {
+    /// Narkowicz's ACES filmic fit (soft shoulder).
+    Aces,
+    /// Clamp to [0, 1].
+    Clamp,
 }
 
 #[derive(Debug, clap::Args)]
@@ -74,9 +84,18 @@ pub struct RenderArgs {
     /// Vertical field of view in degrees.
     #[arg(long)]
     pub fov: Option<f32>,
-    /// Exposure multiplier before sRGB encoding.
+    /// Exposure multiplier before the tone map and sRGB encoding.
     #[arg(long, default_value_t = 1.0)]
     pub exposure: f32,
+    /// Display transform of the exposed linear image.
+    #[arg(long, value_enum, default_value_t = ToneMapArg::Aces)]
+    pub tone_map: ToneMapArg,
+    /// Leave out the sky term σ_s·S·L_sky/2 (sun light only).
+    #[arg(long)]
+    pub no_sky: bool,
+    /// Leave out the multiple-scattering octaves (single scattering of sunlight only).
+    #[arg(long)]
+    pub no_multiple_scattering: bool,
     /// Write no PNGs (only the GIF and the timing).
     #[arg(long)]
     pub no_png: bool,
@@ -133,8 +152,33 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
         sun_direction: meta.sun_direction,
         extinction: meta.extinction,
         exposure: a.exposure,
+        tone_map: match a.tone_map {
+            ToneMapArg::Aces => ToneMap::AcesFitted,
+            ToneMapArg::Clamp => ToneMap::Clamp,
+        },
+        sky_light: !a.no_sky,
+        multiple_scattering: (!a.no_multiple_scattering).then(Octaves::default),
         ..RenderSettings::default()
     };
+    let atten_bits = player.channels()[1].bits;
+    if settings.multiple_scattering.is_some()
+        && a.lighting == LightingArg::Precomputed
+        && atten_bits < 16
+    {
+        note!(
+            "cloudloop-play: note: {} stores {atten_bits}-bit attenuation: the multiple-scattering \
+             octaves band where the optical depth toward the sun exceeds 6.2; bake with \
+             --attenuation-bits 16 (or render with --no-multiple-scattering)",
+            a.package.display()
+        );
+    }
+    if settings.sky_light {
+        note!(
+            "cloudloop-play: note: {} has no skylight channel: the sky term lights every voxel \
+             unshadowed (S = 1); bake with --skylight N (or render with --no-sky)",
+            a.package.display()
+        );
+    }
     if a.no_png {
         cloudloop_cli::create_dir_all(&a.out)?;
     } else {
@@ -177,6 +221,7 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
             density: &density,
             dims,
             voxel_size: meta.voxel_size,
+            skylight: None,
         };
         scratch
             .render(volume, &camera, lighting, &settings, &mut rgb)
