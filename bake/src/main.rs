@@ -86,6 +86,11 @@ struct Args {
     /// Quantization bits per channel.
     #[arg(long, default_value_t = 8, value_parser = parse_bits)]
     bits: u8,
+    /// Quantization bits of the attenuation channel alone (default: --bits). 16 resolves
+    /// L = exp(-τ) up to τ ≈ 11.8 (8 bits: 6.2), which the renderer's multiple-scattering
+    /// octaves need (L^{1/4}); it costs one more byte per voxel.
+    #[arg(long, value_parser = parse_bits)]
+    attenuation_bits: Option<u8>,
     /// z-slices per chunk (default: about 128 KiB per chunk, at least 8 chunks per frame).
     #[arg(long)]
     chunk_slices: Option<usize>,
@@ -318,6 +323,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         },
         level: args.level,
         bits: args.bits,
+        attenuation_bits: args.attenuation_bits,
         chunk_slices: args.chunk_slices,
     };
     let obs = Bars {

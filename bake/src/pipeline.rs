@@ -40,8 +40,17 @@ pub struct BakeOptions {
     pub codec: Codec,
     pub level: i32,
     pub bits: u8,
+    /// Bits of the attenuation channel; `None`: `bits`. See [`BakeOptions::attenuation_bits`].
+    pub attenuation_bits: Option<u8>,
     /// z-slices per chunk; None chooses from [`CHUNK_TARGET_BYTES`].
     pub chunk_slices: Option<usize>,
+}
+
+impl BakeOptions {
+    /// The attenuation channel's bits: `attenuation_bits`, else `bits`.
+    pub fn attenuation_bits(&self) -> u8 {
+        self.attenuation_bits.unwrap_or(self.bits)
+    }
 }
 
 impl Default for BakeOptions {
@@ -59,6 +68,7 @@ impl Default for BakeOptions {
             codec: Codec::Zstd,
             level: 3,
             bits: 8,
+            attenuation_bits: None,
             chunk_slices: None,
         }
     }
@@ -195,11 +205,13 @@ pub fn bake(
             opts.extinction
         )));
     }
-    if opts.bits != 8 && opts.bits != 16 {
-        return Err(BakeError::Options(format!(
-            "--bits {} (use 8 or 16)",
-            opts.bits
-        )));
+    for (flag, bits) in [
+        ("--bits", opts.bits),
+        ("--attenuation-bits", opts.attenuation_bits()),
+    ] {
+        if bits != 8 && bits != 16 {
+            return Err(BakeError::Options(format!("{flag} {bits} (use 8 or 16)")));
+        }
     }
     let m = opts.transition.interval;
     if m == 0 {
@@ -280,9 +292,11 @@ pub fn bake(
     let max_density = summaries.iter().map(|s| s.max).fold(0f32, f32::max);
     let channels = vec![
         density_channel(opts.bits, max_density),
-        attenuation_channel(opts.bits),
+        attenuation_channel(opts.attenuation_bits()),
     ];
-    let bpv = channels[0].bytes_per_voxel();
+    let bpv = channels[0]
+        .bytes_per_voxel()
+        .max(channels[1].bytes_per_voxel());
     let chunk_slices = match opts.chunk_slices {
         Some(c) if c >= 1 => c.min(dims[2]),
         Some(_) => {
@@ -312,8 +326,11 @@ pub fn bake(
     };
     let mut writer = PackageWriter::create(out, &meta)?;
     let mut l = vec![0f32; voxels];
-    let mut q = [vec![0u8; voxels * bpv], vec![0u8; voxels * bpv]];
-    let chunk_bytes = chunk_slices * dims[0] * dims[1] * bpv;
+    let mut q = channels
+        .iter()
+        .map(|c| vec![0u8; voxels * c.bytes_per_voxel()])
+        .collect::<Vec<_>>();
+    let slice_voxels = chunk_slices * dims[0] * dims[1];
     for frame in &seq.frames {
         attenuation::attenuation(frame, dims, sun, opts.extinction, &mut l);
         let (qd, ql) = q.split_at_mut(1);
@@ -323,9 +340,10 @@ pub fn bake(
         );
         let encoded: Vec<Vec<_>> = q
             .iter()
-            .map(|plane| {
+            .zip(&channels)
+            .map(|(plane, c)| {
                 plane
-                    .par_chunks(chunk_bytes)
+                    .par_chunks(slice_voxels * c.bytes_per_voxel())
                     .map(|raw| encode_chunk(raw, opts.codec, opts.level))
                     .collect::<Result<Vec<_>, _>>()
             })

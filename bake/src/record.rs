@@ -21,6 +21,7 @@ pub fn options_record(opts: &BakeOptions) -> Vec<BakeOption> {
     let vec3 = |v: [f32; 3]| format!("{},{},{}", v[0], v[1], v[2]);
     let mut r: Vec<BakeOption> = [
         ("alpha", t.alpha.to_string()),
+        ("attenuation_bits", opts.attenuation_bits().to_string()),
         ("bits", opts.bits.to_string()),
         (
             "chunk_slices",
@@ -85,6 +86,10 @@ mod tests {
         type Edit = Box<dyn Fn(&mut BakeOptions)>;
         let edits: Vec<(&str, Edit)> = vec![
             ("alpha", Box::new(|o| o.transition.alpha = 0.5)),
+            (
+                "attenuation_bits",
+                Box::new(|o| o.attenuation_bits = Some(16)),
+            ),
             ("bits", Box::new(|o| o.bits = 16)),
             ("chunk_slices", Box::new(|o| o.chunk_slices = Some(4))),
             ("clamp", Box::new(|o| o.clamp = true)),

@@ -159,6 +159,48 @@ fn bake_is_deterministic_and_options_are_recorded() {
     assert_eq!(inspect["channels"][0]["bits"], 16);
 }
 
+/// `--attenuation-bits 16` with 8-bit density: the attenuation alone is 16-bit, the package
+/// verifies, plays, and its attenuation is finer than the 8-bit bake's (what the renderer's
+/// multiple-scattering octaves need).
+#[test]
+fn attenuation_bits_are_set_per_channel() {
+    let dir = tempdir();
+    let (a8, a16) = (
+        dir.path().join("a8.cloudloop"),
+        dir.path().join("a16.cloudloop"),
+    );
+    bake("mantaflow-steady", &a8, &[]);
+    bake("mantaflow-steady", &a16, &["--attenuation-bits", "16"]);
+    let inspect: serde_json::Value = serde_json::from_str(&run_ok(
+        "cloudloop-play",
+        &["inspect", a16.to_str().unwrap(), "--json"],
+    ))
+    .unwrap();
+    assert_eq!(inspect["channels"][0]["bits"], 8);
+    assert_eq!(inspect["channels"][1]["bits"], 16);
+    run_ok("cloudloop-play", &["verify", a16.to_str().unwrap()]);
+    let (p8, p16) = (
+        cloudloop_format::Package::open(&a8).unwrap(),
+        cloudloop_format::Package::open(&a16).unwrap(),
+    );
+    let nv = p8.voxels();
+    let l8 = cloudloop_player::player::source_plane_f32(&p8, 3, 1).unwrap();
+    let l16 = cloudloop_player::player::source_plane_f32(&p16, 3, 1).unwrap();
+    // Same L up to 8-bit rounding; the 16-bit plane has values between the 8-bit codes.
+    assert!(l8
+        .iter()
+        .zip(&l16)
+        .all(|(a, b)| (a - b).abs() <= 0.5 / 255.0 + 1e-6));
+    let between = l16
+        .iter()
+        .filter(|&&v| ((v * 255.0) - (v * 255.0).round()).abs() > 0.05)
+        .count();
+    assert!(
+        between > nv / 20,
+        "{between} of {nv} values between 8-bit codes"
+    );
+}
+
 #[test]
 fn growing_plume_bakes_with_a_loopability_warning() {
     let dir = tempdir();
