@@ -9,6 +9,7 @@
 #![forbid(unsafe_code)]
 
 mod child;
+mod cycles;
 mod limits;
 mod machine;
 mod render;
@@ -48,6 +49,8 @@ pub struct Config {
     pub distance_reps: usize,
     /// `--only build-step`: the workload and the build-step section alone.
     pub only_build_step: bool,
+    /// `--only cycles`: the Cycles comparison alone.
+    pub only_cycles: bool,
 }
 
 impl Config {
@@ -65,6 +68,7 @@ impl Config {
             scale_frames: 16,
             distance_reps: 3,
             only_build_step: false,
+            only_cycles: false,
         }
     }
     fn full() -> Config {
@@ -81,6 +85,7 @@ impl Config {
             scale_frames: 32,
             distance_reps: 2,
             only_build_step: false,
+            only_cycles: false,
         }
     }
 }
@@ -96,6 +101,7 @@ const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-ste
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
+  --only cycles      the renderer against Blender's Cycles only (needs blender)
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -127,8 +133,9 @@ fn main() -> ExitCode {
     match only.as_deref() {
         None => {}
         Some("build-step") => cfg.only_build_step = true,
+        Some("cycles") => cfg.only_cycles = true,
         Some(other) => {
-            eprintln!("cloudloop-bench: --only {other:?}: the only section is build-step\n{USAGE}");
+            eprintln!("cloudloop-bench: --only {other:?}: the sections are build-step and cycles\n{USAGE}");
             return ExitCode::from(2);
         }
     }
@@ -147,10 +154,6 @@ fn main() -> ExitCode {
 
 fn run(cfg: &Config) -> anyhow::Result<()> {
     let t_all = Instant::now();
-    let bins = stages::Bins {
-        bake: child::sibling_binary("cloudloop-bake")?,
-        play: child::sibling_binary("cloudloop-play")?,
-    };
     if cfg!(debug_assertions) {
         print_stderr(
             "cloudloop-bench: warning: this is a debug build; run `make bench` for numbers\n",
@@ -173,6 +176,16 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     let m = machine::Machine::probe();
     r.out(&m.describe());
     r.row("load average at start (1/5/15 min)", machine::loadavg());
+    if cfg.only_cycles {
+        r.section("render: sun, + sky, + multiple scattering against Blender 3.4 Cycles");
+        cycles::compare(&mut r, samples_dir().as_deref(), tmp.path())?;
+        r.summary();
+        return Ok(());
+    }
+    let bins = stages::Bins {
+        bake: child::sibling_binary("cloudloop-bake")?,
+        play: child::sibling_binary("cloudloop-play")?,
+    };
 
     let lim = stages::limits(&mut r, cfg);
 

@@ -29,9 +29,14 @@ fn image_dir() -> Option<PathBuf> {
 }
 
 fn save(name: &str, rgb8: &[u8]) {
+    save_sized(name, SIZE, rgb8);
+}
+
+/// Saves a `side`² image where `CLOUDLOOP_BENCH_IMAGES` says (nothing when it is unset).
+pub(crate) fn save_sized(name: &str, side: usize, rgb8: &[u8]) {
     if let Some(dir) = image_dir() {
         let _ = std::fs::create_dir_all(&dir);
-        let _ = cloudloop_cli::image::write_png(dir.join(name), SIZE, SIZE, rgb8);
+        let _ = cloudloop_cli::image::write_png(dir.join(name), side, side, rgb8);
     }
 }
 
@@ -160,7 +165,7 @@ pub fn workload(r: &mut Report, pkg: &Path, full: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn which(name: &str) -> Option<PathBuf> {
+pub(crate) fn which(name: &str) -> Option<PathBuf> {
     let path = std::env::var_os("PATH")?;
     std::env::split_paths(&path)
         .map(|d| d.join(name))

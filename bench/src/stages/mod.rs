@@ -135,6 +135,12 @@ impl Ctx {
             Some(dir) => crate::render::vdb(r, dir, &self.tmp)?,
             None => r.row("vdb_render comparison", "skipped: samples/ not found"),
         }
-        Ok(())
+        self.cycles(r, samples)
+    }
+
+    /// The renderer's terms against Blender's Cycles (`crate::cycles`).
+    pub fn cycles(&mut self, r: &mut Report, samples: Option<&Path>) -> anyhow::Result<()> {
+        r.section("render: sun, + sky, + multiple scattering against Blender 3.4 Cycles");
+        crate::cycles::compare(r, samples, &self.tmp)
     }
 }
