@@ -137,3 +137,81 @@ fn make_demo_runs_on_the_shipped_sample() {
     let pngs = std::fs::read_dir(out.join("frames")).unwrap().count();
     assert_eq!(pngs, 12);
 }
+
+/// The light terms on a package with a skylight channel and 16-bit attenuation: each of
+/// `--no-sky` and `--no-multiple-scattering` changes the image and darkens the cloud (both terms
+/// only add light); no note. A package without those gets the two notes that say why.
+#[test]
+fn render_terms_switch_off_and_missing_channels_are_noted() {
+    let dir = tempdir();
+    let s = sample("mantaflow-steady");
+    let (full, plain) = (
+        dir.path().join("full.cloudloop"),
+        dir.path().join("plain.cloudloop"),
+    );
+    let bake = |pkg: &Path, extra: &[&str]| {
+        let mut args = vec![s.to_str().unwrap(), "-o", pkg.to_str().unwrap(), "--quiet"];
+        args.extend(extra);
+        run_ok("cloudloop-bake", &args);
+    };
+    bake(
+        &full,
+        &[
+            "--skylight",
+            "8",
+            "--attenuation-bits",
+            "16",
+            "--extinction",
+            "1.5",
+        ],
+    );
+    bake(&plain, &["--extinction", "1.5"]);
+    let render = |pkg: &Path, name: &str, extra: &[&str]| -> (String, Vec<u8>) {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "render",
+            pkg.to_str().unwrap(),
+            "--frames",
+            "1",
+            "--size",
+            "64x64",
+            "--tone-map",
+            "clamp",
+            "--exposure",
+            "0.25",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let o = run("cloudloop-play", &args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let (_, _, px) = read_png(&out.join("frame_000000.png"));
+        (String::from_utf8_lossy(&o.stderr).into_owned(), px)
+    };
+    let sum = |px: &[u8]| px.iter().map(|&v| u64::from(v)).sum::<u64>();
+    let (note, all) = render(&full, "all", &[]);
+    assert!(!note.contains("note:"), "{note}");
+    let (_, no_sky) = render(&full, "no_sky", &["--no-sky"]);
+    let (_, no_ms) = render(&full, "no_ms", &["--no-multiple-scattering"]);
+    // The cloud's light: the sum over the image minus the background (the corner pixel).
+    let cloud = |px: &[u8]| {
+        let bg: u64 = px[..3].iter().map(|&v| u64::from(v)).sum::<u64>() * (px.len() / 3) as u64;
+        sum(px) as f64 - bg as f64
+    };
+    let c_all = cloud(&all);
+    assert!(c_all > 0.0);
+    for (what, img) in [("--no-sky", &no_sky), ("--no-multiple-scattering", &no_ms)] {
+        let c = cloud(img);
+        println!("{what}: cloud light {c} of {c_all}");
+        assert!(c < 0.97 * c_all, "{what} takes light away: {c} of {c_all}");
+    }
+    let (note, _) = render(&plain, "plain", &[]);
+    assert!(
+        note.contains("has no skylight channel") && note.contains("--skylight"),
+        "{note}"
+    );
+    assert!(
+        note.contains("8-bit attenuation") && note.contains("--attenuation-bits 16"),
+        "{note}"
+    );
+}

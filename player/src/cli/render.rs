@@ -172,7 +172,8 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
             a.package.display()
         );
     }
-    if settings.sky_light {
+    let has_sky = player.skylight_channel().is_some();
+    if settings.sky_light && !has_sky {
         note!(
             "cloudloop-play: note: {} has no skylight channel: the sky term lights every voxel \
              unshadowed (S = 1); bake with --skylight N (or render with --no-sky)",
@@ -198,6 +199,14 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
     let voxels = dims.iter().product::<usize>();
     let mut density = vec![0f32; voxels];
     let mut atten = vec![0f32; voxels];
+    let mut sky = vec![
+        0f32;
+        if has_sky && settings.sky_light {
+            voxels
+        } else {
+            0
+        }
+    ];
     let mut rgb = vec![0u8; rgb_len];
     let mut scratch = RenderScratch::new();
     let (mut t_play, mut t_render, mut t_write) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
@@ -211,6 +220,7 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
         if a.lighting == LightingArg::Precomputed {
             f.attenuation_f32(&mut atten)?;
         }
+        let sky_plane = !sky.is_empty() && f.skylight_f32(&mut sky)?;
         t_play += t.elapsed();
         let t = Instant::now();
         let lighting = match a.lighting {
@@ -221,7 +231,7 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
             density: &density,
             dims,
             voxel_size: meta.voxel_size,
-            skylight: None,
+            skylight: sky_plane.then_some(&sky[..]),
         };
         scratch
             .render(volume, &camera, lighting, &settings, &mut rgb)
