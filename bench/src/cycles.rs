@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use cloudloop_bake::ingest::{self, IngestOptions};
-use cloudloop_bake::{attenuation, pipeline};
+use cloudloop_bake::{attenuation, pipeline, skylight};
 use cloudloop_preview::{
     self as preview, Camera, Lighting, Octaves, RenderScratch, RenderSettings, ToneMap,
     TwoLobePhase, Volume,
@@ -38,6 +38,8 @@ const SUN: [f32; 3] = [6.0, 6.0, 6.0];
 const SKY: [f32; 3] = [0.25, 0.35, 0.6];
 const ALBEDO: f32 = 0.99;
 const G: f32 = 0.5;
+/// Sky directions of the baked sky visibility S (`cloudloop-bake --skylight N`).
+const SKY_DIRECTIONS: usize = 16;
 
 /// One frame to compare.
 struct Case {
@@ -77,7 +79,7 @@ pub fn compare(r: &mut Report, samples: Option<&Path>, tmp: &Path) -> anyhow::Re
     r.note(format!(
         "Cycles 3.4 CPU, {SIDE}x{SIDE} px, {SAMPLES} samples/px, no denoising, {BOUNCES} volume bounces, \
          {THREADS} threads;\nours {SIDE}x{SIDE} px, step 0.5 voxel, {} threads. Sun irradiance {SUN:?}, \
-         sky radiance {SKY:?},\nalbedo {ALBEDO}, one HG lobe g = {G}, black background. PSNR/SSIM on linear RGB \
+         sky radiance {SKY:?},\nalbedo {ALBEDO}, one HG lobe g = {G}, black background, S from {SKY_DIRECTIONS} sky directions, f32 L and S. PSNR/SSIM on linear RGB \
          after a least-squares gain\non ours, both divided by the Cycles image's maximum (peak 1).",
         rayon::current_num_threads()
     ));
@@ -136,7 +138,15 @@ fn one(
     let k = case.extinction;
     let mut l = vec![0f32; case.density.len()];
     attenuation::attenuation(&case.density, case.dims, sun, k, &mut l);
-    let skylight: Option<Vec<f32>> = None;
+    let mut sky = vec![0f32; case.density.len()];
+    skylight::sky_visibility(
+        &case.density,
+        case.dims,
+        &skylight::sky_directions(SKY_DIRECTIONS),
+        k,
+        &mut sky,
+        &mut skylight::SkyScratch::new(),
+    );
     let vdb = tmp.join("cycles_frame.vdb");
     cloudloop_vdbout::write_vdb(
         &vdb,
@@ -228,7 +238,7 @@ fn one(
         density: &case.density,
         dims: case.dims,
         voxel_size: vs,
-        skylight: skylight.as_deref(),
+        skylight: Some(&sky),
     };
     let mut scratch = RenderScratch::new();
     let mut img = vec![0f32; SIDE * SIDE * 3];
