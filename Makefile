@@ -9,6 +9,10 @@ OUT ?= out/demo
 DEMO_FRAMES ?= 120
 DEMO_SIZE ?= 256x256
 SAMPLE ?= samples/mantaflow-steady
+# The demo's sun: high behind the cloud, to the left of the camera (lit top, darker base, a
+# bright rim toward the sun); 16-bit attenuation for the multiple-scattering octaves.
+DEMO_SUN ?= -0.5,0.45,0.74
+DEMO_SKYLIGHT ?= 16
 
 .PHONY: all build test demo blender-render bench bench-quick fmt clippy fuzz-build python-env \
 	python-test clean
@@ -45,7 +49,8 @@ fuzz-build:
 
 demo: build
 	@mkdir -p $(OUT)
-	$(BIN)/cloudloop-bake $(SAMPLE) -o $(OUT)/steady.cloudloop --extinction 1.5
+	$(BIN)/cloudloop-bake $(SAMPLE) -o $(OUT)/steady.cloudloop --extinction 1.5 \
+		--attenuation-bits 16 --skylight $(DEMO_SKYLIGHT) --sun $(DEMO_SUN)
 	$(BIN)/cloudloop-play inspect $(OUT)/steady.cloudloop
 	$(BIN)/cloudloop-play render $(OUT)/steady.cloudloop --frames $(DEMO_FRAMES) --seed 7 \
 		--size $(DEMO_SIZE) --fov 28 --out $(OUT)/frames --force --gif $(OUT)/cloud.gif
