@@ -156,6 +156,7 @@ fn one(
             index_to_world: case.index_to_world,
             density: &case.density,
             transmittance: &l,
+            sky_visibility: Some(&sky),
         },
         cloudloop_vdbout::VdbOptions::default(),
     )?;

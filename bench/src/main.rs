@@ -51,6 +51,8 @@ pub struct Config {
     pub only_build_step: bool,
     /// `--only cycles`: the Cycles comparison alone.
     pub only_cycles: bool,
+    /// `--only skylight`: the skylight section alone.
+    pub only_skylight: bool,
 }
 
 impl Config {
@@ -69,6 +71,7 @@ impl Config {
             distance_reps: 3,
             only_build_step: false,
             only_cycles: false,
+            only_skylight: false,
         }
     }
     fn full() -> Config {
@@ -86,6 +89,7 @@ impl Config {
             distance_reps: 2,
             only_build_step: false,
             only_cycles: false,
+            only_skylight: false,
         }
     }
 }
@@ -97,11 +101,26 @@ fn samples_dir() -> Option<PathBuf> {
         .find(|p| p.join("mantaflow-steady").is_dir())
 }
 
-const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-step]
+/// The sample folders of the skylight section: the shipped samples, then those listed in
+/// `CLOUDLOOP_BENCH_SKY_SAMPLES` (colon-separated).
+fn sky_samples() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = samples_dir()
+        .map(|d| vec![d.join("mantaflow-steady"), d.join("mantaflow-plume")])
+        .unwrap_or_default();
+    if let Some(extra) = std::env::var_os("CLOUDLOOP_BENCH_SKY_SAMPLES") {
+        v.extend(std::env::split_paths(&extra).filter(|p| p.is_dir()));
+    }
+    v
+}
+
+const USAGE: &str =
+    "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only cycles]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
   --only cycles      the renderer against Blender's Cycles only (needs blender)
+  --only skylight    the machine limits and the skylight section only (samples/, plus the
+                     sample folders listed in CLOUDLOOP_BENCH_SKY_SAMPLES, colon-separated)
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -134,8 +153,11 @@ fn main() -> ExitCode {
         None => {}
         Some("build-step") => cfg.only_build_step = true,
         Some("cycles") => cfg.only_cycles = true,
+        Some("skylight") => cfg.only_skylight = true,
         Some(other) => {
-            eprintln!("cloudloop-bench: --only {other:?}: the sections are build-step and cycles\n{USAGE}");
+            eprintln!(
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight and cycles\n{USAGE}"
+            );
             return ExitCode::from(2);
         }
     }
@@ -180,7 +202,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         r.section("render: sun, + sky, + multiple scattering against Blender 3.4 Cycles");
         cycles::compare(&mut r, samples_dir().as_deref(), tmp.path())?;
         r.summary();
-        return Ok(());
+        return r.take_write_error().map_or(Ok(()), Err);
     }
     let bins = stages::Bins {
         bake: child::sibling_binary("cloudloop-bake")?,
@@ -190,6 +212,11 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     let lim = stages::limits(&mut r, cfg);
 
     let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
+    if cfg.only_skylight {
+        ctx.skylight(&mut r, &sky_samples())?;
+        r.summary();
+        return r.take_write_error().map_or(Ok(()), Err);
+    }
     ctx.workload(&mut r)?;
     if cfg.only_build_step {
         ctx.write_workload(&mut r)?;
@@ -206,6 +233,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         Some(dir) => ctx.bake_samples(&mut r, dir)?,
         None => r.note("samples/ not found: the shipped-sample rows are skipped"),
     }
+    ctx.skylight(&mut r, &sky_samples())?;
     ctx.player(&mut r)?;
     ctx.export(&mut r)?;
     ctx.embed(&mut r)?;
