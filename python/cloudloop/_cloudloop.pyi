@@ -28,6 +28,7 @@ def bake(
     bits: Optional[Literal[8, 16]] = None,
     grid: Optional[str] = None,
     skylight: Optional[int] = None,
+    attenuation_bits: Optional[Literal[8, 16]] = None,
 ) -> Dict[str, Any]:
     """Bake frames (files, folders, glob patterns) into `out`; returns the `--json` summary."""
 

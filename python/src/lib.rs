@@ -37,7 +37,7 @@ pub(crate) fn json_to_py<T: serde::Serialize>(py: Python<'_>, value: &T) -> PyRe
 /// defaults for every option left at None. Returns the bake's `--json` summary as a dict.
 #[pyfunction]
 #[pyo3(signature = (inputs, out, *, sun=None, extinction=None, interval=None, sigma=None,
-                    codec=None, bits=None, grid=None, skylight=None))]
+                    codec=None, bits=None, grid=None, skylight=None, attenuation_bits=None))]
 #[allow(clippy::too_many_arguments)]
 fn bake(
     py: Python<'_>,
@@ -51,6 +51,7 @@ fn bake(
     bits: Option<u8>,
     grid: Option<String>,
     skylight: Option<usize>,
+    attenuation_bits: Option<u8>,
 ) -> PyResult<Py<PyAny>> {
     let given: Vec<PathBuf> = match inputs.extract::<PathBuf>() {
         Ok(p) if !inputs.is_instance_of::<PyList>() => vec![p],
@@ -100,6 +101,7 @@ fn bake(
     if let Some(n) = skylight {
         opts.skylight = n;
     }
+    opts.attenuation_bits = attenuation_bits;
     opts.codec = match codec {
         None | Some("zstd") => Codec::Zstd,
         Some("raw") => Codec::Raw,

@@ -103,6 +103,10 @@ def test_bake_options_reach_the_package(packages):
     info = cloudloop.open(other).info
     assert info["interval"] == 3 and info["sun_direction"] == [0.0, 0.0, 1.0]
     assert info["sigma_factor"] == 0.5 and s["frames"] == info["frames"]
+    # attenuation_bits: the attenuation alone in 16 bits (the renderer's octaves need it).
+    a16 = pathlib.Path(packages["zstd"][0]).parent / "a16.cloudloop"
+    cloudloop.bake(SAMPLE, a16, attenuation_bits=16)
+    assert [c["bits"] for c in cloudloop.open(a16).info["channels"]] == [8, 16]
 
 
 def test_bake_errors_name_the_file(tmp_path):
