@@ -50,11 +50,20 @@ pub struct BakeOptions {
     pub codec: Codec,
     pub level: i32,
     pub bits: u8,
+    /// Bits of the attenuation channel; `None`: `bits`. See [`BakeOptions::attenuation_bits`].
+    pub attenuation_bits: Option<u8>,
     /// z-slices per chunk; None chooses from [`CHUNK_TARGET_BYTES`].
     pub chunk_slices: Option<usize>,
     /// Where the bake may run and how much memory it may hold (not recorded in the package:
     /// every choice gives the same bytes).
     pub resources: crate::staged::Resources,
+}
+
+impl BakeOptions {
+    /// The attenuation channel's bits: `attenuation_bits`, else `bits`.
+    pub fn attenuation_bits(&self) -> u8 {
+        self.attenuation_bits.unwrap_or(self.bits)
+    }
 }
 
 impl Default for BakeOptions {
@@ -73,6 +82,7 @@ impl Default for BakeOptions {
             codec: Codec::Zstd,
             level: 3,
             bits: 8,
+            attenuation_bits: None,
             chunk_slices: None,
             resources: Default::default(),
         }
@@ -221,11 +231,13 @@ pub(crate) fn check_options(opts: &BakeOptions, out: &Path) -> Result<[f32; 3], 
             "--extinction {k} must be a finite number ≥ 0 (or auto)"
         )));
     }
-    if opts.bits != 8 && opts.bits != 16 {
-        return Err(BakeError::Options(format!(
-            "--bits {} (use 8 or 16)",
-            opts.bits
-        )));
+    for (flag, bits) in [
+        ("--bits", opts.bits),
+        ("--attenuation-bits", opts.attenuation_bits()),
+    ] {
+        if bits != 8 && bits != 16 {
+            return Err(BakeError::Options(format!("{flag} {bits} (use 8 or 16)")));
+        }
     }
     if opts.transition.interval == 0 {
         return Err(BakeError::Options("--interval must be at least 1".into()));
@@ -303,13 +315,17 @@ impl FrameEncoder {
     ) -> FrameEncoder {
         let mut channels = vec![
             density_channel(opts.bits, max_density),
-            attenuation_channel(opts.bits),
+            attenuation_channel(opts.attenuation_bits()),
         ];
         let sky_dirs = skylight::sky_directions(opts.skylight);
         if !sky_dirs.is_empty() {
             channels.push(skylight_channel(opts.bits));
         }
-        let bpv = channels[0].bytes_per_voxel();
+        let bpv = channels
+            .iter()
+            .map(|c| c.bytes_per_voxel())
+            .max()
+            .unwrap_or(1);
         let chunk_slices = match opts.chunk_slices {
             Some(c) => c.clamp(1, dims[2].max(1)),
             None => choose_chunk_slices(dims, bpv),

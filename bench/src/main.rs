@@ -9,6 +9,7 @@
 #![forbid(unsafe_code)]
 
 mod child;
+mod cycles;
 mod limits;
 mod machine;
 mod render;
@@ -49,6 +50,8 @@ pub struct Config {
     pub distance_reps: usize,
     /// `--only build-step`: the workload and the build-step section alone.
     pub only_build_step: bool,
+    /// `--only cycles`: the Cycles comparison alone.
+    pub only_cycles: bool,
     /// `--only skylight`: the skylight section alone.
     pub only_skylight: bool,
     /// `--only viewer`: the GPU viewer section alone (it makes its own inputs).
@@ -78,6 +81,7 @@ impl Config {
             scale_frames: 16,
             distance_reps: 3,
             only_build_step: false,
+            only_cycles: false,
             only_skylight: false,
             only_viewer: false,
             bounded_counts: vec![64, 128, 256],
@@ -101,6 +105,7 @@ impl Config {
             scale_frames: 32,
             distance_reps: 2,
             only_build_step: false,
+            only_cycles: false,
             only_skylight: false,
             only_viewer: false,
             bounded_counts: vec![64, 128, 256, 512, 1024],
@@ -142,10 +147,11 @@ fn sky_samples() -> Vec<PathBuf> {
 
 const USAGE: &str =
     "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer
-                       | --only bounded]
+                       | --only bounded | --only cycles]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
+  --only cycles      the renderer against Blender's Cycles only (needs blender)
   --only skylight    the machine limits and the skylight section only (samples/, plus the
                      sample folders listed in CLOUDLOOP_BENCH_SKY_SAMPLES, colon-separated)
   --only viewer      the GPU viewer (cloudloop-view --headless) against the CPU renderer only
@@ -181,12 +187,13 @@ fn main() -> ExitCode {
     match only.as_deref() {
         None => {}
         Some("build-step") => cfg.only_build_step = true,
+        Some("cycles") => cfg.only_cycles = true,
         Some("skylight") => cfg.only_skylight = true,
         Some("viewer") => cfg.only_viewer = true,
         Some("bounded") => cfg.only_bounded = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer and bounded\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded and cycles\n{USAGE}"
             );
             return ExitCode::from(2);
         }
@@ -206,10 +213,6 @@ fn main() -> ExitCode {
 
 fn run(cfg: &Config) -> anyhow::Result<()> {
     let t_all = Instant::now();
-    let bins = stages::Bins {
-        bake: child::sibling_binary("cloudloop-bake")?,
-        play: child::sibling_binary("cloudloop-play")?,
-    };
     if cfg!(debug_assertions) {
         print_stderr(
             "cloudloop-bench: warning: this is a debug build; run `make bench` for numbers\n",
@@ -232,6 +235,16 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     let m = machine::Machine::probe();
     r.out(&m.describe());
     r.row("load average at start (1/5/15 min)", machine::loadavg());
+    if cfg.only_cycles {
+        r.section("render: sun, + sky, + multiple scattering against Blender 3.4 Cycles");
+        cycles::compare(&mut r, samples_dir().as_deref(), tmp.path())?;
+        r.summary();
+        return r.take_write_error().map_or(Ok(()), Err);
+    }
+    let bins = stages::Bins {
+        bake: child::sibling_binary("cloudloop-bake")?,
+        play: child::sibling_binary("cloudloop-play")?,
+    };
 
     if cfg.only_viewer {
         r.section(&format!(

@@ -11,7 +11,8 @@ use cloudloop_bake::ingest::{self, IngestOptions};
 use cloudloop_bake::{attenuation, pipeline};
 use cloudloop_player::{Player, PlayerOptions};
 use cloudloop_preview::{
-    self as render, linear_to_srgb8, Camera, Lighting, RenderScratch, RenderSettings, Volume,
+    self as render, display_to_srgb8, Camera, Lighting, RenderScratch, RenderSettings, ToneMap,
+    TwoLobePhase, Volume,
 };
 
 use crate::child;
@@ -28,16 +29,22 @@ fn image_dir() -> Option<PathBuf> {
 }
 
 fn save(name: &str, rgb8: &[u8]) {
+    save_sized(name, SIZE, rgb8);
+}
+
+/// Saves a `side`² image where `CLOUDLOOP_BENCH_IMAGES` says (nothing when it is unset).
+pub(crate) fn save_sized(name: &str, side: usize, rgb8: &[u8]) {
     if let Some(dir) = image_dir() {
         let _ = std::fs::create_dir_all(&dir);
-        let _ = cloudloop_cli::image::write_png(dir.join(name), SIZE, SIZE, rgb8);
+        let _ = cloudloop_cli::image::write_png(dir.join(name), side, side, rgb8);
     }
 }
 
-fn srgb(linear: &[f32], exposure: f32) -> Vec<u8> {
+/// What `cloudloop-play render` shows: exposure, tone map, sRGB.
+fn srgb(linear: &[f32], s: &RenderSettings) -> Vec<u8> {
     linear
         .iter()
-        .map(|&v| linear_to_srgb8(v * exposure))
+        .map(|&v| display_to_srgb8(v * s.exposure, s.tone_map))
         .collect()
 }
 
@@ -93,6 +100,7 @@ pub fn workload(r: &mut Report, pkg: &Path, full: bool) -> anyhow::Result<()> {
         density: &density,
         dims,
         voxel_size: meta.voxel_size,
+        skylight: None,
     };
     let mut scratch = RenderScratch::new();
     let (mut img_p, mut img_m) = (vec![0f32; SIZE * SIZE * 3], vec![0f32; SIZE * SIZE * 3]);
@@ -118,10 +126,7 @@ pub fn workload(r: &mut Report, pkg: &Path, full: bool) -> anyhow::Result<()> {
     if let Some(e) = err {
         bail!("rendering frame {source} of {}: {e}", pkg.display());
     }
-    let (s_p, s_m) = (
-        srgb(&img_p, settings.exposure),
-        srgb(&img_m, settings.exposure),
-    );
+    let (s_p, s_m) = (srgb(&img_p, &settings), srgb(&img_m, &settings));
     save("workload_precomputed.png", &s_p);
     save("workload_raymarch.png", &s_m);
     let psnr8 = render::psnr(&s_p, &s_m)?;
@@ -160,7 +165,7 @@ pub fn workload(r: &mut Report, pkg: &Path, full: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn which(name: &str) -> Option<PathBuf> {
+pub(crate) fn which(name: &str) -> Option<PathBuf> {
     let path = std::env::var_os("PATH")?;
     std::env::split_paths(&path)
         .map(|d| d.join(name))
@@ -233,17 +238,21 @@ pub fn vdb(r: &mut Report, samples: &Path, tmp: &Path) -> anyhow::Result<()> {
         sun_color: [four_pi; 3],
         sky_top: [0.0; 3],
         sky_horizon: [0.0; 3],
-        ambient: [0.0; 3],
+        sky_radiance: [0.0; 3],
+        sky_light: false,
         extinction: k,
         albedo,
-        hg_g: 0.0,
+        phase: TwoLobePhase::ISOTROPIC,
+        multiple_scattering: None,
         exposure: 1.0,
+        tone_map: ToneMap::Clamp,
     };
     let cam = Camera::framing(dims, vs);
     let vol = Volume {
         density,
         dims,
         voxel_size: vs,
+        skylight: None,
     };
     let mut scratch = RenderScratch::new();
     let (mut img_p, mut img_m) = (vec![0f32; SIZE * SIZE * 3], vec![0f32; SIZE * SIZE * 3]);

@@ -92,10 +92,12 @@ fn cpu_render(pkg: &Path) -> anyhow::Result<f64> {
     let dims = p.dims();
     let meta = p.package().meta().clone();
     let n: usize = dims.iter().product();
-    let (mut d, mut l) = (vec![0f32; n], vec![0f32; n]);
+    let (mut d, mut l, mut s) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
     let f = p.next_frame()?;
     f.density_f32(&mut d)?;
     f.attenuation_f32(&mut l)?;
+    // The sky visibility where the package has it (else S = 1), as the viewer.
+    let has_sky = f.skylight_f32(&mut s)?;
     let settings = RenderSettings {
         width: SIZE,
         height: SIZE,
@@ -108,6 +110,7 @@ fn cpu_render(pkg: &Path) -> anyhow::Result<f64> {
         density: &d,
         dims,
         voxel_size: meta.voxel_size,
+        skylight: has_sky.then_some(&s[..]),
     };
     let mut scratch = RenderScratch::new();
     let mut rgb = vec![0u8; SIZE * SIZE * 3];

@@ -1,6 +1,7 @@
 //! The GPU viewer (`cloudloop-view`) on Mesa's CPU Vulkan driver (lavapipe), no GPU needed:
 //! headless frames against the CPU preview renderer (the library, same frame, camera and
-//! lighting), GPU crossfades against CPU-blended ones, the no-adapter error, and the window
+//! lighting: sun octaves, two-lobe phase, the sky term from the package's skylight plane, tone
+//! map; with and without the switches `--no-sky`, `--no-multiple-scattering`, `--tone-map`), GPU crossfades against CPU-blended ones, the no-adapter error, and the window
 //! under Xvfb.
 //!
 //! Needs a Vulkan driver (Debian `mesa-vulkan-drivers`) and, for the window, `xvfb-run`
@@ -10,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use cloudloop_player::{Player, PlayerOptions};
-use cloudloop_preview::{Camera, Lighting, RenderSettings};
+use cloudloop_preview::{Camera, Lighting, RenderScratch, RenderSettings, ToneMap, Volume};
 use cloudloop_tests::*;
 
 const SEED: u64 = 5;
@@ -28,20 +29,19 @@ fn read_png(path: &Path) -> (u32, u32, Vec<u8>) {
     (info.width, info.height, buf)
 }
 
+/// The skylight package's bake flags: the sky visibility S and 16-bit attenuation (the octaves).
+const SKY: &[&str] = &["--skylight", "8", "--attenuation-bits", "16"];
+
 fn bake(dir: &Path, bits: &str) -> PathBuf {
-    let pkg = dir.join(format!("steady{bits}.cloudloop"));
+    bake_with(dir, &format!("steady{bits}"), &["--bits", bits])
+}
+
+fn bake_with(dir: &Path, name: &str, flags: &[&str]) -> PathBuf {
+    let pkg = dir.join(format!("{name}.cloudloop"));
     let s = sample("mantaflow-steady");
-    run_ok(
-        "cloudloop-bake",
-        &[
-            s.to_str().unwrap(),
-            "-o",
-            pkg.to_str().unwrap(),
-            "--quiet",
-            "--bits",
-            bits,
-        ],
-    );
+    let mut args = vec![s.to_str().unwrap(), "-o", pkg.to_str().unwrap(), "--quiet"];
+    args.extend(flags);
+    run_ok("cloudloop-bake", &args);
     pkg
 }
 
@@ -93,9 +93,41 @@ fn headless_seed(pkg: &Path, out: &Path, frames: u64, seed: u64, extra: &[&str])
     stderr
 }
 
+/// The lighting switches of a run: (`--no-sky`, `--no-multiple-scattering`, `--tone-map clamp`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Switches {
+    no_sky: bool,
+    no_ms: bool,
+    clamp: bool,
+}
+
+const DEFAULT: Switches = Switches {
+    no_sky: false,
+    no_ms: false,
+    clamp: false,
+};
+
+impl Switches {
+    fn args(self) -> Vec<&'static str> {
+        let mut a = Vec::new();
+        if self.no_sky {
+            a.push("--no-sky");
+        }
+        if self.no_ms {
+            a.push("--no-multiple-scattering");
+        }
+        if self.clamp {
+            a.extend(["--tone-map", "clamp"]);
+        }
+        a
+    }
+}
+
 /// The CPU preview renderer's image of output frame `l` of the same walk, with the settings
-/// `cloudloop-play render` uses (the package's sun and extinction, default optics, 3/4 view).
-fn cpu_frames(pkg: &Path, frames: u64) -> Vec<Vec<u8>> {
+/// `cloudloop-play render` uses (the package's sun and extinction, default optics, 3/4 view,
+/// the package's sky visibility where it has the channel, else S = 1) under `sw`. With
+/// `use_sky: false` the plane is ignored (S = 1), to show that it matters.
+fn cpu_frames(pkg: &Path, frames: u64, sw: Switches, use_sky: bool) -> Vec<Vec<u8>> {
     let opts = PlayerOptions {
         seed: SEED,
         start: START,
@@ -105,31 +137,50 @@ fn cpu_frames(pkg: &Path, frames: u64) -> Vec<Vec<u8>> {
     let meta = player.package().meta().clone();
     let dims = player.dims();
     let camera = Camera::framing(dims, meta.voxel_size);
+    let default = RenderSettings::default();
     let settings = RenderSettings {
         width: SIZE.0,
         height: SIZE.1,
         sun_direction: meta.sun_direction,
         extinction: meta.extinction,
-        ..RenderSettings::default()
+        sky_light: !sw.no_sky,
+        multiple_scattering: if sw.no_ms {
+            None
+        } else {
+            default.multiple_scattering
+        },
+        tone_map: if sw.clamp {
+            ToneMap::Clamp
+        } else {
+            ToneMap::AcesFitted
+        },
+        ..default
     };
     let n: usize = dims.iter().product();
-    let (mut d, mut a) = (vec![0f32; n], vec![0f32; n]);
+    let (mut d, mut a, mut s) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+    let mut scratch = RenderScratch::new();
     (0..frames)
         .map(|_| {
             let f = player.next_frame().unwrap();
             f.density_f32(&mut d).unwrap();
             f.attenuation_f32(&mut a).unwrap();
+            let has_sky = use_sky && f.skylight_f32(&mut s).unwrap();
             let mut rgb = vec![0u8; SIZE.0 * SIZE.1 * 3];
-            cloudloop_preview::render(
-                &d,
+            let volume = Volume {
+                density: &d,
                 dims,
-                meta.voxel_size,
-                &camera,
-                Lighting::Precomputed(&a),
-                &settings,
-                &mut rgb,
-            )
-            .unwrap();
+                voxel_size: meta.voxel_size,
+                skylight: has_sky.then_some(&s[..]),
+            };
+            scratch
+                .render(
+                    volume,
+                    &camera,
+                    Lighting::Precomputed(&a),
+                    &settings,
+                    &mut rgb,
+                )
+                .unwrap();
             rgb
         })
         .collect()
@@ -151,18 +202,55 @@ fn not_flat(rgb: &[u8]) {
 #[test]
 fn gpu_frames_match_the_cpu_preview_renderer() {
     let dir = tempdir();
-    for bits in ["8", "16"] {
-        let pkg = bake(dir.path(), bits);
-        let out = dir.path().join(format!("gpu{bits}"));
-        headless(&pkg, &out, 3, &[]);
-        for (l, cpu) in cpu_frames(&pkg, 3).iter().enumerate() {
+    let off = Switches {
+        no_sky: true,
+        no_ms: true,
+        clamp: true,
+    };
+    let sky = bake_with(dir.path(), "sky", &[&["--bits", "8"][..], SKY].concat());
+    let cases = [
+        ("8-bit", bake(dir.path(), "8"), DEFAULT),
+        ("16-bit", bake(dir.path(), "16"), DEFAULT),
+        ("skylight", sky.clone(), DEFAULT),
+        ("skylight, switches off", sky.clone(), off),
+    ];
+    let mut images = Vec::new();
+    for (i, (name, pkg, sw)) in cases.iter().enumerate() {
+        let out = dir.path().join(format!("gpu{i}"));
+        let stderr = headless(pkg, &out, 3, &sw.args());
+        // The notes of `cloudloop-play render`: no skylight channel, 8-bit attenuation.
+        assert_eq!(
+            stderr.contains("no skylight channel"),
+            *pkg != sky && !sw.no_sky,
+            "{name}: {stderr}"
+        );
+        let cpu = cpu_frames(pkg, 3, *sw, true);
+        for (l, cpu) in cpu.iter().enumerate() {
             let gpu = frame(&out, l as u64);
             not_flat(&gpu);
             let q = cloudloop_preview::psnr(&gpu, cpu).unwrap();
-            eprintln!("{bits}-bit frame {l}: GPU vs CPU renderer {q:.1} dB");
-            assert!(q >= 35.0, "{bits}-bit frame {l}: GPU vs CPU PSNR {q:.1} dB");
+            eprintln!("{name} frame {l}: GPU vs CPU renderer {q:.1} dB");
+            assert!(q >= 35.0, "{name} frame {l}: GPU vs CPU PSNR {q:.1} dB");
         }
+        images.push(frame(&out, 0));
     }
+    // The GPU reads the sky plane: its image is much closer to the CPU image with the plane than
+    // to the CPU image with S = 1 (the sky term is a small part of the light, so S = 1 alone
+    // would still pass 35 dB: compare the two instead).
+    let shadowed = &cpu_frames(&sky, 1, DEFAULT, true)[0];
+    let unshadowed = &cpu_frames(&sky, 1, DEFAULT, false)[0];
+    let with = cloudloop_preview::psnr(&images[2], shadowed).unwrap();
+    let without = cloudloop_preview::psnr(&images[2], unshadowed).unwrap();
+    eprintln!("skylight GPU vs CPU: {with:.1} dB with the sky plane, {without:.1} dB with S = 1");
+    assert!(
+        with >= without + 10.0,
+        "the GPU ignores the sky plane: {with:.1} dB with it, {without:.1} dB without"
+    );
+    // The switches change the image by more than the GPU/CPU tolerance, so a GPU that ignored
+    // them would fail above.
+    let q = cloudloop_preview::psnr(&images[2], &images[3]).unwrap();
+    eprintln!("skylight GPU default vs switches off: {q:.1} dB");
+    assert!(q < 35.0, "the switches change nothing visible: {q:.1} dB");
 }
 
 #[test]
@@ -172,13 +260,13 @@ fn gpu_crossfades_match_cpu_blended_frames() {
     // The first seed whose walk crossfades within the first frames (a leap every ~24 frames on
     // average in this sample).
     let frames = 16u64;
-    let crossfades = |seed: u64| -> Vec<u64> {
+    let crossfades = |pkg: &Path, seed: u64| -> Vec<u64> {
         let opts = PlayerOptions {
             seed,
             start: START,
             ..PlayerOptions::default()
         };
-        let mut player = Player::open_with(&pkg, opts).unwrap();
+        let mut player = Player::open_with(pkg, opts).unwrap();
         (0..frames)
             .filter_map(|_| {
                 let s = player.next_frame().unwrap().spec;
@@ -186,24 +274,32 @@ fn gpu_crossfades_match_cpu_blended_frames() {
             })
             .collect()
     };
-    let (seed, fades) = (0..200)
-        .map(|seed| (seed, crossfades(seed)))
+    let (seed, _) = (0..200)
+        .map(|seed| (seed, crossfades(&pkg, seed)))
         .find(|(_, f)| f.len() >= 2)
         .expect("no seed crossfades within 16 frames");
-    for blend in ["linear", "exact"] {
-        let cpu = dir.path().join(format!("cpu-{blend}"));
-        let gpu = dir.path().join(format!("gpu-{blend}"));
-        headless_seed(&pkg, &cpu, frames, seed, &["--blend", blend]);
-        let s = headless_seed(&pkg, &gpu, frames, seed, &["--blend", blend, "--gpu-blend"]);
+    // The skylight package has the same frames and schedule: its S planes crossfade too.
+    let sky = bake_with(dir.path(), "sky", &[&["--bits", "8"][..], SKY].concat());
+    for (name, pkg, blend) in [
+        ("plain", &pkg, "linear"),
+        ("plain", &pkg, "exact"),
+        ("skylight", &sky, "linear"),
+    ] {
+        let fades = crossfades(pkg, seed);
+        assert!(!fades.is_empty(), "{name}: seed {seed} does not crossfade");
+        let cpu = dir.path().join(format!("cpu-{name}-{blend}"));
+        let gpu = dir.path().join(format!("gpu-{name}-{blend}"));
+        headless_seed(pkg, &cpu, frames, seed, &["--blend", blend]);
+        let s = headless_seed(pkg, &gpu, frames, seed, &["--blend", blend, "--gpu-blend"]);
         assert!(s.contains("GPU blend"), "{s}");
         for &l in &fades {
             let (a, b) = (frame(&cpu, l), frame(&gpu, l));
             not_flat(&b);
             let q = cloudloop_preview::psnr(&a, &b).unwrap();
-            eprintln!("{blend} crossfade frame {l}: GPU vs CPU blend {q:.1} dB");
+            eprintln!("{name} {blend} crossfade frame {l}: GPU vs CPU blend {q:.1} dB");
             assert!(
                 q >= 40.0,
-                "{blend} crossfade frame {l}: GPU vs CPU blend PSNR {q:.1} dB"
+                "{name} {blend} crossfade frame {l}: GPU vs CPU blend PSNR {q:.1} dB"
             );
         }
         // Plain frames are the same source either way.

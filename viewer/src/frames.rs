@@ -5,7 +5,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use cloudloop_format::OpenOptions;
+use cloudloop_format::{ChannelKind, OpenOptions};
 use cloudloop_player::{
     ChannelInfo, FrameSpec, Package, Player, PlayerError, PlayerOptions, Schedule, SourcePlane,
 };
@@ -30,8 +30,8 @@ pub enum Frames {
     GpuBlend {
         pkg: Arc<Package>,
         schedule: Schedule,
-        /// [slot][channel].
-        planes: Box<[[SourcePlane; 2]; 2]>,
+        /// [slot][density, attenuation, skylight].
+        planes: Box<[[SourcePlane; 3]; 2]>,
         check_crc: bool,
     },
 }
@@ -81,13 +81,20 @@ impl Frames {
         [c[0], c[1]]
     }
 
+    /// The skylight channel's index and description, where the package has one.
+    pub fn skylight(&self) -> Option<(usize, ChannelInfo)> {
+        let m = self.package().meta();
+        m.channel_index(ChannelKind::Skylight)
+            .map(|c| (c, m.channels[c]))
+    }
+
     /// Produce the next output frame into the renderer's texture slots; returns what it shows,
     /// the weight to render slot 0 with (1: slot 0 alone) and the CPU times.
     pub fn next(
         &mut self,
         gpu: &Gpu,
         renderer: &mut Renderer,
-    ) -> Result<(FrameSpec, f32, FrameTimes), PlayerError> {
+    ) -> anyhow::Result<(FrameSpec, f32, FrameTimes)> {
         let mut times = FrameTimes::default();
         let t = Instant::now();
         match self {
@@ -95,7 +102,7 @@ impl Frames {
                 let f = player.next_frame()?;
                 times.player = t.elapsed();
                 let t = Instant::now();
-                renderer.upload(gpu, 0, None, [f.density, f.attenuation]);
+                renderer.upload(gpu, 0, None, [f.density, f.attenuation], f.skylight)?;
                 times.upload = t.elapsed();
                 Ok((f.spec, 1.0, times))
             }
@@ -106,6 +113,7 @@ impl Frames {
                 check_crc,
             } => {
                 let spec = schedule.next_spec();
+                let sky_channel = pkg.meta().channel_index(ChannelKind::Skylight);
                 pkg.check_unchanged()?;
                 for (slot, frame) in [(0, Some(spec.a)), (1, spec.b)] {
                     let Some(frame) = frame else { continue };
@@ -113,12 +121,16 @@ impl Frames {
                         continue;
                     }
                     let t = Instant::now();
-                    let [pd, pa] = &mut planes[slot];
+                    let [pd, pa, ps] = &mut planes[slot];
                     let d = pd.read(pkg, frame, 0, *check_crc)?;
                     let a = pa.read(pkg, frame, 1, *check_crc)?;
+                    let s = match sky_channel {
+                        Some(c) => Some(ps.read(pkg, frame, c, *check_crc)?),
+                        None => None,
+                    };
                     times.player += t.elapsed();
                     let t = Instant::now();
-                    renderer.upload(gpu, slot, Some(frame), [d, a]);
+                    renderer.upload(gpu, slot, Some(frame), [d, a], s)?;
                     times.upload += t.elapsed();
                 }
                 let w = if spec.b.is_some() { spec.w } else { 1.0 };

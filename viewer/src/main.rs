@@ -13,7 +13,17 @@ use clap::Parser;
 use cloudloop_cli::paths::{is_numbered, prepare_frame_dir};
 use cloudloop_cli::{note, parse_size, parse_vec3, Usage};
 use cloudloop_player::{BlendMode, PlayerOptions};
+use cloudloop_preview::ToneMap;
 use cloudloop_view::{headless, view_for, window, Frames, Gpu, Params, Renderer, ViewOptions};
+
+/// `--tone-map`, as `cloudloop-play render`'s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ToneMapArg {
+    /// Narkowicz's ACES filmic fit (soft shoulder).
+    Aces,
+    /// Clamp to [0, 1].
+    Clamp,
+}
 
 #[derive(Debug, Parser)]
 #[command(
@@ -55,9 +65,18 @@ struct Cli {
     /// Camera-ray step in voxel lengths.
     #[arg(long, default_value_t = 0.5)]
     step: f32,
-    /// Exposure multiplier before sRGB encoding.
+    /// Exposure multiplier before the tone map and sRGB encoding.
     #[arg(long, default_value_t = 1.0)]
     exposure: f32,
+    /// Display transform of the exposed linear image.
+    #[arg(long, value_enum, default_value_t = ToneMapArg::Aces)]
+    tone_map: ToneMapArg,
+    /// Leave out the sky term σ_s·S·L_sky/2 (sun light only).
+    #[arg(long)]
+    no_sky: bool,
+    /// Leave out the multiple-scattering octaves (single scattering of sunlight only).
+    #[arg(long)]
+    no_multiple_scattering: bool,
     /// Camera position in world units (default: a 3/4 view framing the volume).
     #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true)]
     eye: Option<[f32; 3]>,
@@ -105,14 +124,40 @@ fn run(a: Cli) -> Result<ExitCode> {
         height,
         step: a.step,
         exposure: a.exposure,
+        tone_map: match a.tone_map {
+            ToneMapArg::Aces => ToneMap::AcesFitted,
+            ToneMapArg::Clamp => ToneMap::Clamp,
+        },
+        sky_light: !a.no_sky,
+        multiple_scattering: !a.no_multiple_scattering,
         eye: a.eye,
         target: a.target,
         fov: a.fov,
     };
     let (camera, settings) = view_for(&meta, dims, &view);
+    // The notes of `cloudloop-play render`, printed once the view runs.
+    let mut notes = Vec::new();
+    let atten_bits = frames.channels()[1].bits;
+    if settings.multiple_scattering.is_some() && atten_bits < 16 {
+        notes.push(format!(
+            "cloudloop-view: note: {} stores {atten_bits}-bit attenuation: the multiple-scattering \
+             octaves band where the optical depth toward the sun exceeds 6.2; bake with \
+             --attenuation-bits 16 (or view with --no-multiple-scattering)",
+            a.package.display()
+        ));
+    }
+    if settings.sky_light && frames.skylight().is_none() {
+        notes.push(format!(
+            "cloudloop-view: note: {} has no skylight channel: the sky term lights every voxel \
+             unshadowed (S = 1); bake with --skylight N (or view with --no-sky)",
+            a.package.display()
+        ));
+    }
+    let print_notes = || notes.iter().for_each(|n| note!("{n}"));
     let params =
         Params::new(dims, meta.voxel_size, &camera, &settings, a.blend).context("invalid view")?;
     if !a.headless {
+        print_notes();
         return window::run(window::WindowOptions {
             frames,
             camera,
@@ -129,7 +174,14 @@ fn run(a: Cli) -> Result<ExitCode> {
     }
     let gpu = Gpu::headless()?;
     note!("adapter: {}", gpu.adapter_name());
-    let mut renderer = Renderer::new(&gpu, dims, frames.channels(), params)?;
+    print_notes();
+    let mut renderer = Renderer::new(
+        &gpu,
+        dims,
+        frames.channels(),
+        frames.skylight().map(|s| s.1),
+        params,
+    )?;
     let mut frames = frames;
     let s = headless::run(&gpu, &mut frames, &mut renderer, a.frames, a.out.as_deref())?;
     let gpu_line = match s.gpu_ms {

@@ -6,8 +6,12 @@
 // extinction K and the sun direction are in index units.
 //
 // A crossfade (--gpu-blend) binds two frames: a and b with the weight w of a. Density is blended
-// by eq. 2, the attenuation by eq. 6 (linear) or eq. 5 (exact), per sample, after the hardware
-// trilinear filter. Without a crossfade, b is a and w = 1.
+// by eq. 2, the attenuation by eq. 6 (linear) or eq. 5 (exact), the sky visibility S linearly
+// (eq. 6 form, as the player), per sample, after the hardware trilinear filter. Without a
+// crossfade, b is a and w = 1. A package without a skylight channel binds a 1x1x1 texture of 1
+// (S = 1, unshadowed sky light, as the CPU renderer).
+//
+// The lighting is cloudloop-preview's `shading.rs`, term by term (see `shade_sample`).
 
 struct Params {
     // Eye in index space (xyz).
@@ -22,8 +26,10 @@ struct Params {
     dims: vec4<f32>,
     // Unit vector toward the sun, index space.
     sun: vec4<f32>,
+    // Sun irradiance E_sun.
     sun_color: vec4<f32>,
-    ambient: vec4<f32>,
+    // L_sky / 2, zero when the sky term is off.
+    half_sky: vec4<f32>,
     sky_top: vec4<f32>,
     sky_horizon: vec4<f32>,
     // Bricks per axis (xyz).
@@ -32,22 +38,35 @@ struct Params {
     size: vec2<u32>,
     extinction: f32,
     albedo: f32,
-    hg_g: f32,
     step: f32,
     exposure: f32,
     // Weight of frame a (1: no crossfade).
     w: f32,
-    // Texture value -> density / attenuation (q_max * scale for unorm textures).
+    // Texture value -> density / attenuation / sky visibility (q_max * scale for unorm
+    // textures; 1 for the constant S = 1 texture).
     density_scale: f32,
     attenuation_scale: f32,
+    skylight_scale: f32,
     // 1: eq. 5 (exact) attenuation blend, 0: eq. 6 (linear).
     exact_blend: u32,
+    // The two-lobe phase: w HG(g_forward) + (1 - w) HG(g_back).
+    g_forward: f32,
+    g_back: f32,
+    forward_weight: f32,
+    // Wrenninge's octaves: k (1: single scattering), a, b, c.
+    octaves: u32,
+    ms_a: f32,
+    ms_b: f32,
+    ms_c: f32,
+    // 0: ACES fitted (Narkowicz), 1: clamp.
+    tone_map: u32,
     _pad: u32,
 };
 
 const BRICK: f32 = 8.0;
 const MIN_TRANSMITTANCE: f32 = 1e-3;
 const PI: f32 = 3.14159265358979;
+const MAX_OCTAVES: u32 = 8u;
 
 @group(0) @binding(0) var<uniform> P: Params;
 @group(0) @binding(1) var density_a: texture_3d<f32>;
@@ -57,6 +76,8 @@ const PI: f32 = 3.14159265358979;
 @group(0) @binding(5) var lin: sampler;
 @group(0) @binding(6) var<storage, read_write> bricks: array<f32>;
 @group(0) @binding(7) var image: texture_storage_2d<rgba8unorm, write>;
+@group(0) @binding(8) var sky_a: texture_3d<f32>;
+@group(0) @binding(9) var sky_b: texture_3d<f32>;
 
 // eq. 2: the crossfaded density w·V_a + (1-w)·V_b.
 fn crossfade(w: f32, va: f32, vb: f32) -> f32 {
@@ -98,6 +119,17 @@ fn light_at(p: vec3<f32>) -> f32 {
     return attenuation_blend(P.w, a, b);
 }
 
+// Sky visibility S at p: trilinear, clamped to the edge voxels, blended linearly (eq. 6 form).
+fn sky_visibility_at(p: vec3<f32>) -> f32 {
+    let uv = (p + vec3<f32>(0.5)) / P.dims.xyz;
+    let a = textureSampleLevel(sky_a, lin, uv, 0.0).r * P.skylight_scale;
+    if P.w >= 1.0 {
+        return a;
+    }
+    let b = textureSampleLevel(sky_b, lin, uv, 0.0).r * P.skylight_scale;
+    return crossfade(P.w, a, b);
+}
+
 // Henyey–Greenstein phase function (1 - g²) / (4π (1 + g² - 2 g cos θ)^{3/2}), as
 // cloudloop_preview::phase_hg.
 fn phase_hg(cos_theta: f32, g: f32) -> f32 {
@@ -111,21 +143,68 @@ fn sky(dir_world: vec3<f32>) -> vec3<f32> {
     return P.sky_horizon.xyz + (P.sky_top.xyz - P.sky_horizon.xyz) * h;
 }
 
+// The two-lobe phase w HG(θ, s g_forward) + (1 - w) HG(θ, s g_back), the asymmetries scaled by
+// g_scale (the octaves' c^i), as cloudloop_preview::phase_two_lobe.
+fn phase_two_lobe(cos_theta: f32, g_scale: f32) -> f32 {
+    let w = P.forward_weight;
+    return w * phase_hg(cos_theta, g_scale * P.g_forward)
+        + (1.0 - w) * phase_hg(cos_theta, g_scale * P.g_back);
+}
+
+// What shade_sample needs that is constant along a camera ray, as SampleShading::new:
+// E_sun b^i p(θ, c^i g) and a^i per octave (filled by begin_ray).
+var<private> octave_sun: array<vec3<f32>, MAX_OCTAVES>;
+var<private> octave_exponent: array<f32, MAX_OCTAVES>;
+var<private> n_octaves: u32;
+
+fn begin_ray(cos_theta: f32) {
+    n_octaves = clamp(P.octaves, 1u, MAX_OCTAVES);
+    var ai = 1.0;
+    var bi = 1.0;
+    var ci = 1.0;
+    for (var i = 0u; i < n_octaves; i++) {
+        octave_sun[i] = P.sun_color.xyz * (bi * phase_two_lobe(cos_theta, ci));
+        octave_exponent[i] = ai;
+        ai *= P.ms_a;
+        bi *= P.ms_b;
+        ci *= P.ms_c;
+    }
+}
+
 struct Shade {
     color: vec3<f32>,
     trans: f32,
 };
 
-// THE lighting model, term by term the sample update of the CPU renderer's camera march
-// (cloudloop-preview `Kernel::pixel`): single scattering of sunlight with the precomputed
-// attenuation L (eq. 3), HG phase, unshadowed ambient.
+// THE lighting model, term by term cloudloop-preview's `shading.rs` (SampleShading::in_scattered)
+// inside the sample update of its camera march (`Kernel::pixel`):
 //   a = 1 - exp(-K ρ Δ)
-//   C += T · a · albedo · (sun_color · phase · L + ambient)
+//   sun = E_sun Σ_{i<k} b^i p(θ, c^i g) L^{a^i}      (Wrenninge's octaves; k = 1 single scattering)
+//   sky = L_sky S / 2                                (uniform sky, isotropic phase; 0 when off)
+//   C += T · a · albedo · (sun + sky)
 //   T *= 1 - a
-fn shade_sample(s: Shade, rho: f32, l: f32, sun_phase: vec3<f32>) -> Shade {
+// With a = 1/2 the powers L^{a^i} are a chain of square roots (as the CPU computes them).
+fn shade_sample(s: Shade, rho: f32, l_in: f32, sv: f32) -> Shade {
     let a = 1.0 - exp(-P.extinction * rho * P.step);
+    let l = clamp(l_in, 0.0, 1.0);
+    var sun = octave_sun[0] * l;
+    if n_octaves > 1u {
+        if P.ms_a == 0.5 {
+            var p = l;
+            for (var i = 1u; i < n_octaves; i++) {
+                p = sqrt(p);
+                sun += octave_sun[i] * p;
+            }
+        } else if l > 0.0 {
+            let ln_l = log(l);
+            for (var i = 1u; i < n_octaves; i++) {
+                sun += octave_sun[i] * exp(octave_exponent[i] * ln_l);
+            }
+        }
+    }
+    let sky = P.half_sky.xyz * sv;
     var out: Shade;
-    out.color = s.color + (sun_phase * l + P.ambient.xyz) * (s.trans * a * P.albedo);
+    out.color = s.color + (sun + sky) * (s.trans * a * P.albedo);
     out.trans = s.trans * (1.0 - a);
     return out;
 }
@@ -169,6 +248,21 @@ fn brick_value(b: vec3<u32>) -> f32 {
     return bricks[b.x + P.bdims.x * (b.y + P.bdims.y * b.z)];
 }
 
+// cloudloop_preview::aces_fitted: Narkowicz's ACES fit x (2.51 x + 0.03) / (x (2.43 x + 0.59)
+// + 0.14), clamped to [0, 1].
+fn aces_fitted(v: f32) -> f32 {
+    let x = max(v, 0.0);
+    return clamp((x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0);
+}
+
+// display_to_srgb8: the tone map, then sRGB.
+fn display(v: f32) -> f32 {
+    if P.tone_map == 0u {
+        return linear_to_srgb(aces_fitted(v));
+    }
+    return linear_to_srgb(v);
+}
+
 // linear_to_srgb8 without the final rounding (the rgba8unorm store rounds to nearest).
 fn linear_to_srgb(v: f32) -> f32 {
     let c = clamp(v, 0.0, 1.0);
@@ -194,7 +288,8 @@ fn march(@builtin(global_invocation_id) id: vec3<u32>) {
     s.color = vec3<f32>(0.0);
     s.trans = 1.0;
     if span.x <= span.y {
-        let sun_phase = P.sun_color.xyz * phase_hg(dot(d, P.sun.xyz), P.hg_g);
+        begin_ray(dot(d, P.sun.xyz));
+        let sky_on = any(P.half_sky.xyz != vec3<f32>(0.0));
         let inv_d = vec3<f32>(safe_inv(d.x), safe_inv(d.y), safe_inv(d.z));
         let step = P.step;
         var k = 0.0;
@@ -225,7 +320,11 @@ fn march(@builtin(global_invocation_id) id: vec3<u32>) {
             }
             let rho = density_at(p);
             if rho > 0.0 {
-                s = shade_sample(s, rho, light_at(p), sun_phase);
+                var sv = 0.0;
+                if sky_on {
+                    sv = sky_visibility_at(p);
+                }
+                s = shade_sample(s, rho, light_at(p), sv);
                 // Early ray termination.
                 if s.trans < MIN_TRANSMITTANCE {
                     break;
@@ -235,7 +334,7 @@ fn march(@builtin(global_invocation_id) id: vec3<u32>) {
         }
     }
     let c = (s.color + background * s.trans) * P.exposure;
-    let srgb = vec4<f32>(linear_to_srgb(c.x), linear_to_srgb(c.y), linear_to_srgb(c.z), 1.0);
+    let srgb = vec4<f32>(display(c.x), display(c.y), display(c.z), 1.0);
     textureStore(image, vec2<i32>(id.xy), srgb);
 }
 

@@ -4,12 +4,12 @@
 
 use bytemuck::{Pod, Zeroable};
 use cloudloop_player::BlendMode;
-use cloudloop_preview::{Camera, RenderSettings, BRICK};
+use cloudloop_preview::{Camera, Octaves, RenderSettings, ToneMap, BRICK, MAX_OCTAVES};
 use glam::{DVec3, Vec3};
 
 use crate::gpu::GpuError;
 
-/// `Params` of `march.wgsl`, std140-compatible (every vector 16 bytes, 240 bytes in all).
+/// `Params` of `march.wgsl`, std140-compatible (every vector 16 bytes, 272 bytes in all).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct Params {
@@ -21,20 +21,31 @@ pub struct Params {
     pub dims: [f32; 4],
     pub sun: [f32; 4],
     pub sun_color: [f32; 4],
-    pub ambient: [f32; 4],
+    /// `L_sky / 2`, zero with the sky term off.
+    pub half_sky: [f32; 4],
     pub sky_top: [f32; 4],
     pub sky_horizon: [f32; 4],
     pub bdims: [u32; 4],
     pub size: [u32; 2],
     pub extinction: f32,
     pub albedo: f32,
-    pub hg_g: f32,
     pub step: f32,
     pub exposure: f32,
     pub w: f32,
     pub density_scale: f32,
     pub attenuation_scale: f32,
+    pub skylight_scale: f32,
     pub exact_blend: u32,
+    pub g_forward: f32,
+    pub g_back: f32,
+    pub forward_weight: f32,
+    /// Wrenninge's octaves `k` (1: single scattering) and `a`, `b`, `c`.
+    pub octaves: u32,
+    pub ms_a: f32,
+    pub ms_b: f32,
+    pub ms_c: f32,
+    /// 0: ACES fitted, 1: clamp.
+    pub tone_map: u32,
     pub _pad: u32,
 }
 
@@ -104,6 +115,30 @@ impl Params {
                 settings.sun_direction
             ));
         }
+        // Single scattering is one octave with a = b = c = 1 (as SampleShading::new).
+        let ms = settings.multiple_scattering.unwrap_or(Octaves {
+            octaves: 1,
+            extinction: 1.0,
+            contribution: 1.0,
+            eccentricity: 1.0,
+        });
+        if ms.octaves < 1 || ms.octaves as usize > MAX_OCTAVES {
+            return bad(format!("{} octaves: use 1 to {MAX_OCTAVES}", ms.octaves));
+        }
+        if !(ms.extinction.is_finite() && ms.extinction > 0.0 && ms.extinction <= 1.0) {
+            return bad(format!(
+                "octave extinction a {} must be in (0, 1]",
+                ms.extinction
+            ));
+        }
+        if !(settings.exposure.is_finite() && settings.exposure >= 0.0) {
+            return bad(format!("exposure {} must be >= 0", settings.exposure));
+        }
+        let half_sky = if settings.sky_light {
+            Vec3::from_array(settings.sky_radiance) * 0.5
+        } else {
+            Vec3::ZERO
+        };
         let tan_half = (0.5 * camera.fov_y_deg.to_radians()).tan();
         let aspect = settings.width as f32 / settings.height as f32;
         let bd = brick_dims(dims);
@@ -116,20 +151,31 @@ impl Params {
             dims: [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0],
             sun: v4(sun),
             sun_color: c4(settings.sun_color),
-            ambient: c4(settings.ambient),
+            half_sky: v4(half_sky),
             sky_top: c4(settings.sky_top),
             sky_horizon: c4(settings.sky_horizon),
             bdims: [bd[0] as u32, bd[1] as u32, bd[2] as u32, 0],
             size: [settings.width as u32, settings.height as u32],
             extinction: settings.extinction,
             albedo: settings.albedo,
-            hg_g: settings.hg_g,
             step: settings.step,
             exposure: settings.exposure,
             w: 1.0,
             density_scale: 1.0,
             attenuation_scale: 1.0,
+            skylight_scale: 1.0,
             exact_blend: u32::from(blend == BlendMode::Exact),
+            g_forward: settings.phase.g_forward,
+            g_back: settings.phase.g_back,
+            forward_weight: settings.phase.forward_weight,
+            octaves: ms.octaves,
+            ms_a: ms.extinction,
+            ms_b: ms.contribution,
+            ms_c: ms.eccentricity,
+            tone_map: match settings.tone_map {
+                ToneMap::AcesFitted => 0,
+                ToneMap::Clamp => 1,
+            },
             _pad: 0,
         })
     }
@@ -141,8 +187,8 @@ mod tests {
 
     #[test]
     fn layout_matches_the_wgsl_struct() {
-        // 11 vec4 + vec4<u32> + vec2<u32> + 10 scalars = 240 bytes, a multiple of 16.
-        assert_eq!(std::mem::size_of::<Params>(), 240);
+        // 11 vec4 + vec4<u32> + vec2<u32> + 18 scalars = 272 bytes, a multiple of 16.
+        assert_eq!(std::mem::size_of::<Params>(), 272);
         assert_eq!(std::mem::offset_of!(Params, size), 192);
         assert_eq!(std::mem::offset_of!(Params, extinction), 200);
     }
@@ -163,5 +209,32 @@ mod tests {
         let mut c = Camera::framing([8, 8, 8], [1.0; 3]);
         c.fov_y_deg = 0.0;
         assert!(Params::new([8; 3], [1.0; 3], &c, &s, BlendMode::Linear).is_err());
+    }
+
+    #[test]
+    fn lighting_switches_reach_the_uniforms() {
+        let c = Camera::framing([8, 8, 8], [1.0; 3]);
+        let on = RenderSettings::default();
+        let p = Params::new([8; 3], [1.0; 3], &c, &on, BlendMode::Linear).unwrap();
+        assert_eq!(p.octaves, 3);
+        assert_eq!(p.tone_map, 0);
+        assert_eq!(p.half_sky[..3], on.sky_radiance.map(|v| v * 0.5));
+        let off = RenderSettings {
+            sky_light: false,
+            multiple_scattering: None,
+            tone_map: ToneMap::Clamp,
+            ..on
+        };
+        let p = Params::new([8; 3], [1.0; 3], &c, &off, BlendMode::Linear).unwrap();
+        assert_eq!((p.octaves, p.ms_a, p.tone_map), (1, 1.0, 1));
+        assert_eq!(p.half_sky, [0.0; 4]);
+        let bad = RenderSettings {
+            multiple_scattering: Some(Octaves {
+                octaves: 9,
+                ..Octaves::default()
+            }),
+            ..on
+        };
+        assert!(Params::new([8; 3], [1.0; 3], &c, &bad, BlendMode::Linear).is_err());
     }
 }

@@ -1,7 +1,8 @@
 //! The GPU renderer: the frames' planes as 3D textures, the brick pass and the marcher
 //! (`march.wgsl`, compute), an RGBA8 image, and its readback.
 //!
-//! Two texture slots per channel. Without `--gpu-blend` the player's (CPU-blended) frame goes
+//! Three channels: density, attenuation and, where the package has it, the sky visibility S
+//! (without it, a 1x1x1 texture of 1: S = 1, as the CPU renderer). Two texture slots per channel. Without `--gpu-blend` the player's (CPU-blended) frame goes
 //! into slot 0 every frame. With it, each source frame is uploaded once into a slot and stays
 //! resident while the crossfade that uses it lasts; the shader blends slot 0 (frame a, weight
 //! w) with slot 1 (frame b).
@@ -66,11 +67,16 @@ struct Timer {
 #[derive(Debug)]
 pub struct Renderer {
     dims: [usize; 3],
-    formats: [TexFormat; 2],
+    /// Density, attenuation, sky visibility (the constant texture's: scale 1).
+    formats: [TexFormat; 3],
+    /// Whether the package has a skylight channel (else `skylight` holds S = 1).
+    has_skylight: bool,
     /// [slot] density textures (padded by one zero voxel per side).
     density: [wgpu::Texture; 2],
     /// [slot] attenuation textures (unpadded, clamp to edge).
     attenuation: [wgpu::Texture; 2],
+    /// [slot] sky visibility textures (unpadded, clamp to edge; 1x1x1 of 1 without the channel).
+    skylight: [wgpu::Texture; 2],
     /// Source frame held by each slot (`--gpu-blend`), `None` when unknown.
     resident: [Option<u32>; 2],
     params: Params,
@@ -102,6 +108,36 @@ fn texture(gpu: &Gpu, label: &str, size: [usize; 3], format: wgpu::TextureFormat
     })
 }
 
+/// Write `data` (`dims` texels of `bytes` each, x fastest) into `texture` at `origin`.
+fn write_3d(
+    gpu: &Gpu,
+    texture: &wgpu::Texture,
+    origin: wgpu::Origin3d,
+    data: &[u8],
+    dims: [usize; 3],
+    bytes: u32,
+) {
+    gpu.queue.write_texture(
+        wgpu::TexelCopyTextureInfo {
+            texture,
+            mip_level: 0,
+            origin,
+            aspect: wgpu::TextureAspect::All,
+        },
+        data,
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(dims[0] as u32 * bytes),
+            rows_per_image: Some(dims[1] as u32),
+        },
+        wgpu::Extent3d {
+            width: dims[0] as u32,
+            height: dims[1] as u32,
+            depth_or_array_layers: dims[2] as u32,
+        },
+    );
+}
+
 fn layout_entry(binding: u32, ty: wgpu::BindingType) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
@@ -112,12 +148,14 @@ fn layout_entry(binding: u32, ty: wgpu::BindingType) -> wgpu::BindGroupLayoutEnt
 }
 
 impl Renderer {
-    /// Resources for a `dims` grid with the package's channels, rendering `params`' image
-    /// size. Checks the volume against the adapter's 3D texture limit.
+    /// Resources for a `dims` grid with the package's channels (density, attenuation and the
+    /// skylight channel where it has one), rendering `params`' image size. Checks the volume
+    /// against the adapter's 3D texture limit.
     pub fn new(
         gpu: &Gpu,
         dims: [usize; 3],
         channels: [ChannelInfo; 2],
+        skylight: Option<ChannelInfo>,
         params: Params,
     ) -> Result<Renderer, GpuError> {
         let limits = gpu.device.limits();
@@ -136,12 +174,30 @@ impl Renderer {
                 "the image {width}x{height} exceeds the adapter's 2D texture limit of {max2}"
             )));
         }
-        let formats = channels.map(|c| TexFormat::for_channel(&c, gpu.norm16));
+        let [fd, fa] = channels.map(|c| TexFormat::for_channel(&c, gpu.norm16));
+        let fs = match &skylight {
+            Some(c) => TexFormat::for_channel(c, gpu.norm16),
+            None => TexFormat {
+                format: wgpu::TextureFormat::R8Unorm,
+                scale: 1.0,
+                bytes: 1,
+                to_half: false,
+            },
+        };
+        let formats = [fd, fa, fs];
         let padded = dims.map(|n| n + 2);
         let density =
             [0, 1].map(|s| texture(gpu, &format!("density {s}"), padded, formats[0].format));
         let attenuation =
             [0, 1].map(|s| texture(gpu, &format!("attenuation {s}"), dims, formats[1].format));
+        let sky_size = if skylight.is_some() { dims } else { [1; 3] };
+        let skylight_tex =
+            [0, 1].map(|s| texture(gpu, &format!("skylight {s}"), sky_size, formats[2].format));
+        if skylight.is_none() {
+            for t in &skylight_tex {
+                write_3d(gpu, t, wgpu::Origin3d::ZERO, &[255], [1; 3], 1);
+            }
+        }
         let bd = brick_dims(dims);
         let bricks = gpu.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("bricks"),
@@ -231,6 +287,8 @@ impl Renderer {
                             view_dimension: wgpu::TextureViewDimension::D2,
                         },
                     ),
+                    layout_entry(8, tex3),
+                    layout_entry(9, tex3),
                 ],
             });
         let view = |t: &wgpu::Texture| t.create_view(&wgpu::TextureViewDescriptor::default());
@@ -240,6 +298,8 @@ impl Renderer {
             view(&attenuation[0]),
             view(&attenuation[1]),
             view(&image),
+            view(&skylight_tex[0]),
+            view(&skylight_tex[1]),
         ];
         let bind_group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("march"),
@@ -276,6 +336,14 @@ impl Renderer {
                 wgpu::BindGroupEntry {
                     binding: 7,
                     resource: wgpu::BindingResource::TextureView(&views[4]),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 8,
+                    resource: wgpu::BindingResource::TextureView(&views[5]),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 9,
+                    resource: wgpu::BindingResource::TextureView(&views[6]),
                 },
             ],
         });
@@ -328,8 +396,10 @@ impl Renderer {
         Ok(Renderer {
             dims,
             formats,
+            has_skylight: skylight.is_some(),
             density,
             attenuation,
+            skylight: skylight_tex,
             resident: [None; 2],
             params,
             params_buf,
@@ -369,11 +439,38 @@ impl Renderer {
         self.resident[slot]
     }
 
-    /// Upload one frame's quantized planes (density, attenuation) into `slot`, and remember it
-    /// as source frame `frame` (or forget which frame it is, for a CPU-blended frame).
-    pub fn upload(&mut self, gpu: &Gpu, slot: usize, frame: Option<u32>, planes: [&[u8]; 2]) {
+    /// Whether the package's sky visibility is uploaded (else the shader reads S = 1).
+    pub fn has_skylight(&self) -> bool {
+        self.has_skylight
+    }
+
+    /// Upload one frame's quantized planes (density, attenuation and, where the package has the
+    /// channel, sky visibility) into `slot`, and remember it as source frame `frame` (or forget
+    /// which frame it is, for a CPU-blended frame). A `skylight` plane is required exactly when
+    /// [`Renderer::has_skylight`].
+    pub fn upload(
+        &mut self,
+        gpu: &Gpu,
+        slot: usize,
+        frame: Option<u32>,
+        planes: [&[u8]; 2],
+        skylight: Option<&[u8]>,
+    ) -> Result<(), GpuError> {
+        if skylight.is_some() != self.has_skylight {
+            return Err(GpuError::Failed(format!(
+                "frame upload: the renderer {} a skylight plane but the frame {} one",
+                if self.has_skylight {
+                    "needs"
+                } else {
+                    "has no texture for"
+                },
+                if skylight.is_some() { "has" } else { "lacks" }
+            )));
+        }
         let d = self.dims;
-        for (c, plane) in planes.into_iter().enumerate() {
+        let all = [Some(planes[0]), Some(planes[1]), skylight];
+        for (c, plane) in all.into_iter().enumerate() {
+            let Some(plane) = plane else { continue };
             let f = self.formats[c];
             let data: &[u8] = if f.to_half {
                 self.half.clear();
@@ -385,32 +482,15 @@ impl Renderer {
             } else {
                 plane
             };
-            let (texture, origin) = if c == 0 {
-                (&self.density[slot], wgpu::Origin3d { x: 1, y: 1, z: 1 })
-            } else {
-                (&self.attenuation[slot], wgpu::Origin3d::ZERO)
+            let (texture, origin) = match c {
+                0 => (&self.density[slot], wgpu::Origin3d { x: 1, y: 1, z: 1 }),
+                1 => (&self.attenuation[slot], wgpu::Origin3d::ZERO),
+                _ => (&self.skylight[slot], wgpu::Origin3d::ZERO),
             };
-            gpu.queue.write_texture(
-                wgpu::TexelCopyTextureInfo {
-                    texture,
-                    mip_level: 0,
-                    origin,
-                    aspect: wgpu::TextureAspect::All,
-                },
-                data,
-                wgpu::TexelCopyBufferLayout {
-                    offset: 0,
-                    bytes_per_row: Some(d[0] as u32 * f.bytes),
-                    rows_per_image: Some(d[1] as u32),
-                },
-                wgpu::Extent3d {
-                    width: d[0] as u32,
-                    height: d[1] as u32,
-                    depth_or_array_layers: d[2] as u32,
-                },
-            );
+            write_3d(gpu, texture, origin, data, d, f.bytes);
         }
         self.resident[slot] = frame;
+        Ok(())
     }
 
     /// Render slot 0 alone (`w = 1`) or slot 0 blended with slot 1 at weight `w` of slot 0,
@@ -421,6 +501,7 @@ impl Renderer {
         p.w = w;
         p.density_scale = self.formats[0].scale;
         p.attenuation_scale = self.formats[1].scale;
+        p.skylight_scale = self.formats[2].scale;
         self.params = p;
         gpu.queue
             .write_buffer(&self.params_buf, 0, bytemuck::bytes_of(&self.params));

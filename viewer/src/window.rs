@@ -166,7 +166,13 @@ impl App {
             &o.settings,
             o.blend,
         )?;
-        let renderer = Renderer::new(&gpu, o.frames.dims(), o.frames.channels(), params)?;
+        let renderer = Renderer::new(
+            &gpu,
+            o.frames.dims(),
+            o.frames.channels(),
+            o.frames.skylight().map(|s| s.1),
+            params,
+        )?;
         let module = gpu
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {

@@ -114,7 +114,12 @@ impl Budget {
             .saturating_add(SCRATCH_BYTES as u64)
             .saturating_add(scan_bytes(n, dims, opts));
         let ingest_one = largest_file.saturating_add(2 * frame);
-        let encode = frame + voxels * FrameEncoder::bytes_per_voxel(opts.bits, opts.skylight > 0);
+        let encode = frame
+            + voxels
+                * FrameEncoder::bytes_per_voxel(
+                    opts.bits.max(opts.attenuation_bits()),
+                    opts.skylight > 0,
+                );
         let least = ingest_one.max(2 * frame + encode);
         let needed = fixed.saturating_add(least);
         if needed > self.bytes {
