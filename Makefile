@@ -19,14 +19,16 @@ DEMO_SKYLIGHT ?= 16
 
 all: build
 
-# One profile (dev, optimised: see Cargo.toml) for tests, the demo and CI.
+# One profile (dev, optimised: see Cargo.toml) for tests, the demo and CI. `test` builds with
+# --all-targets so the binaries get the same features as the test build (dev-dependencies unify
+# features: building only --bins first would build the wgpu stack twice).
 build:
 	$(CARGO) build --workspace --bins
 
 test:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
-	$(CARGO) build --workspace --bins
+	$(CARGO) build --workspace --all-targets
 	$(CARGO) test --workspace
 	$(MAKE) --no-print-directory fuzz-build
 	$(MAKE) --no-print-directory python-test
