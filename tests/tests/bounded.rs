@@ -98,9 +98,10 @@ fn a_budget_below_the_need_is_refused_with_the_number() {
         "cloudloop-bake",
         &[&f, "--raw-dims", &raw_dims(), "-o", &out, "--memory", "2M"],
     );
-    // 40 frames: 24·40² bytes of matrices, the 1 MiB spill buffer, two block frames and 3
-    // for the per-frame stage.
-    let needed = 24 * 40 * 40 + (1 << 20) + 5 * (4 << 18);
+    // 40 frames: 24·40² bytes of matrices, the 1 MiB spill buffer, one f64 column depth per
+    // 64² column per frame for --extinction auto, two block frames and 3 for the per-frame
+    // stage.
+    let needed = 24 * 40 * 40 + (1 << 20) + 40 * 64 * 64 * 8 + 5 * (4 << 18);
     assert!(
         e.contains(&format!("--memory of 2097152 bytes (2.0 MiB) is below what this bake needs: at least {needed} bytes")),
         "{e}"
