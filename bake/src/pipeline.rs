@@ -200,7 +200,7 @@ pub fn tool_version() -> String {
 }
 
 /// The option checks every bake path makes before any work; returns the normalised sun.
-pub(crate) fn check_options(opts: &BakeOptions, out: &Path) -> Result<[f32; 3], BakeError> {
+pub fn check_options(opts: &BakeOptions, out: &Path) -> Result<[f32; 3], BakeError> {
     let sun = normalise_sun(opts.sun)?;
     if !(opts.extinction.is_finite() && opts.extinction >= 0.0) {
         return Err(BakeError::Options(format!(
@@ -229,7 +229,7 @@ pub(crate) fn check_options(opts: &BakeOptions, out: &Path) -> Result<[f32; 3], 
 }
 
 /// The ingest options of a bake (at least 2m + 2 frames).
-pub(crate) fn ingest_options(opts: &BakeOptions) -> IngestOptions {
+pub fn ingest_options(opts: &BakeOptions) -> IngestOptions {
     IngestOptions {
         grid: opts.grid.clone(),
         raw: opts.raw,
@@ -259,7 +259,8 @@ pub fn frame_summary(f: &[f32]) -> FrameSummary {
 /// into its planes, one per channel, in reused buffers. Both bake paths (in memory and
 /// bounded) and a farm task run frames through it; a new per-frame channel is one more entry
 /// of `channels` and one more plane here.
-pub(crate) struct FrameEncoder {
+#[derive(Debug)]
+pub struct FrameEncoder {
     pub channels: Vec<ChannelInfo>,
     pub chunk_slices: usize,
     dims: [usize; 3],
@@ -343,7 +344,7 @@ impl FrameEncoder {
 
 /// The package metadata of a bake: the sequence's layout and sources (`seq.frames` unused),
 /// the options, the transition parameters and the encoder's channels and chunking.
-pub(crate) fn metadata(
+pub fn metadata(
     opts: &BakeOptions,
     seq: &ingest::Sequence,
     frames: usize,

@@ -1,0 +1,135 @@
+//! The bake options a farm plan takes, as `cloudloop-bake` spells them (only those that decide
+//! the package bytes: the farm's memory is the scheduler's business). `plan` records the words
+//! in `plan.json`; every task parses the same words back, so every task bakes with the same
+//! [`BakeOptions`].
+
+use clap::{Args, Parser, ValueEnum};
+use cloudloop_bake::ingest::{RawSpec, RawType};
+use cloudloop_bake::pipeline::{self, BakeOptions};
+use cloudloop_bake::transition::TransitionOptions;
+use cloudloop_cli::parse_vec3;
+use cloudloop_format::Codec;
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum CodecArg {
+    Zstd,
+    Raw,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum RawTypeArg {
+    F32,
+    F16,
+    U8,
+}
+
+fn parse_bits(s: &str) -> Result<u8, String> {
+    match s {
+        "8" => Ok(8),
+        "16" => Ok(16),
+        _ => Err(format!("{s:?}: use 8 or 16")),
+    }
+}
+
+/// The bake options (`cloudloop-bake --help` says what each does).
+#[derive(Debug, Clone, Args)]
+pub struct BakeArgs {
+    /// OpenVDB grid to read.
+    #[arg(long, default_value = "density")]
+    grid: String,
+    /// Direction toward the sun in grid index space (x,y,z), any length.
+    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true, default_value = "0.45,-0.3,0.84")]
+    sun: [f32; 3],
+    /// Extinction K per unit density per voxel length (eq. 3).
+    #[arg(long, default_value_t = pipeline::DEFAULT_EXTINCTION)]
+    extinction: f32,
+    /// Leap interval m (eq. 2).
+    #[arg(long, default_value_t = pipeline::DEFAULT_INTERVAL)]
+    interval: usize,
+    /// sigma as a multiple of the mean nonzero window cost.
+    #[arg(long)]
+    sigma: Option<f64>,
+    /// Drop transitions less likely than this, then renormalise.
+    #[arg(long)]
+    prune: Option<f64>,
+    /// Future-cost discount alpha.
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// Chunk codec.
+    #[arg(long, value_enum, default_value = "zstd")]
+    codec: CodecArg,
+    /// zstd level.
+    #[arg(long, default_value_t = 3, allow_hyphen_values = true)]
+    level: i32,
+    /// Quantization bits per channel.
+    #[arg(long, default_value_t = 8, value_parser = parse_bits)]
+    bits: u8,
+    /// z-slices per chunk (default: about 128 KiB per chunk).
+    #[arg(long)]
+    chunk_slices: Option<usize>,
+    /// Raw grids: dimensions x,y,z (x fastest).
+    #[arg(long, value_parser = parse_vec3::<usize>)]
+    raw_dims: Option<[usize; 3]>,
+    /// Raw grids: voxel type.
+    #[arg(long, value_enum, default_value = "f32")]
+    raw_type: RawTypeArg,
+    /// Clamp negative densities to 0 (with a warning) instead of refusing them.
+    #[arg(long)]
+    clamp: bool,
+}
+
+#[derive(Debug, Parser)]
+#[command(no_binary_name = true)]
+struct Words {
+    #[command(flatten)]
+    bake: BakeArgs,
+}
+
+impl BakeArgs {
+    /// Parses the words `plan` recorded.
+    pub fn from_words(words: &[String]) -> Result<BakeArgs, String> {
+        Words::try_parse_from(words)
+            .map(|w| w.bake)
+            .map_err(|e| e.to_string())
+    }
+
+    /// The options of the bake.
+    pub fn options(&self) -> BakeOptions {
+        let mut t = TransitionOptions {
+            interval: self.interval,
+            ..TransitionOptions::default()
+        };
+        if let Some(s) = self.sigma {
+            t.sigma_factor = s;
+        }
+        if let Some(p) = self.prune {
+            t.prune_threshold = p;
+        }
+        if let Some(a) = self.alpha {
+            t.alpha = a;
+        }
+        BakeOptions {
+            grid: self.grid.clone(),
+            raw: self.raw_dims.map(|dims| RawSpec {
+                dims,
+                ty: match self.raw_type {
+                    RawTypeArg::F32 => RawType::F32,
+                    RawTypeArg::F16 => RawType::F16,
+                    RawTypeArg::U8 => RawType::U8,
+                },
+            }),
+            clamp: self.clamp,
+            sun: self.sun,
+            extinction: self.extinction,
+            transition: t,
+            codec: match self.codec {
+                CodecArg::Zstd => Codec::Zstd,
+                CodecArg::Raw => Codec::Raw,
+            },
+            level: self.level,
+            bits: self.bits,
+            chunk_slices: self.chunk_slices,
+            resources: Default::default(),
+        }
+    }
+}
