@@ -56,6 +56,10 @@ pub struct Config {
     pub bounded_big: (usize, usize, u64),
     /// `--only bounded`: the machine limits and the bounded-bake sections alone.
     pub only_bounded: bool,
+    /// The farm bake: frames, side, tasks per stage.
+    pub farm: (usize, usize, usize),
+    /// `--only farm`: the machine limits and the farm section alone.
+    pub only_farm: bool,
 }
 
 impl Config {
@@ -78,6 +82,8 @@ impl Config {
             bounded_budget: 32 << 20,
             bounded_big: (256, 64, 64 << 20),
             only_bounded: false,
+            farm: (64, 64, 4),
+            only_farm: false,
         }
     }
     fn full() -> Config {
@@ -99,6 +105,8 @@ impl Config {
             bounded_budget: 64 << 20,
             bounded_big: (big_frames(), 128, 2 << 30),
             only_bounded: false,
+            farm: (128, 128, 8),
+            only_farm: false,
         }
     }
 }
@@ -119,11 +127,13 @@ fn samples_dir() -> Option<PathBuf> {
         .find(|p| p.join("mantaflow-steady").is_dir())
 }
 
-const USAGE: &str = "usage: cloudloop-bench [--quick | --full] [--only build-step | --only bounded]
+const USAGE: &str =
+    "usage: cloudloop-bench [--quick | --full] [--only build-step | --only bounded | --only farm]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
   --only bounded     the machine limits and the bounded-bake (--memory) sections only
+  --only farm        the machine limits and the farm-bake (cloudloop-farm) section only
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -156,9 +166,10 @@ fn main() -> ExitCode {
         None => {}
         Some("build-step") => cfg.only_build_step = true,
         Some("bounded") => cfg.only_bounded = true,
+        Some("farm") => cfg.only_farm = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step and bounded\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, bounded and farm\n{USAGE}"
             );
             return ExitCode::from(2);
         }
@@ -208,6 +219,11 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     let lim = stages::limits(&mut r, cfg);
 
     let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
+    if cfg.only_farm {
+        ctx.farm(&mut r)?;
+        r.summary();
+        return Ok(());
+    }
     if cfg.only_bounded {
         ctx.bounded(&mut r)?;
         r.summary();
@@ -238,6 +254,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     ctx.scaling(&mut r)?;
     ctx.build_step(&mut r)?;
     ctx.bounded(&mut r)?;
+    ctx.farm(&mut r)?;
 
     r.summary();
     r.section("end");

@@ -43,7 +43,6 @@ pub enum FarmError {
     },
 }
 
-
 impl From<cloudloop_bake::ingest::IngestError> for FarmError {
     fn from(e: cloudloop_bake::ingest::IngestError) -> Self {
         FarmError::Bake(e.into())

@@ -28,9 +28,11 @@ fn check_outputs(dir: &Path, plan: &Plan, hash: u64) -> Result<(), FarmError> {
     let mut problems: Vec<String> = Vec::new();
     let mut check = |path: &Path, what: String| match artifact::read(path, hash, &what) {
         Ok(_) => {}
-        Err(e @ (ArtifactError::Missing { .. }
-        | ArtifactError::Stale { .. }
-        | ArtifactError::Damaged { .. })) => problems.push(e.to_string()),
+        Err(
+            e @ (ArtifactError::Missing { .. }
+            | ArtifactError::Stale { .. }
+            | ArtifactError::Damaged { .. }),
+        ) => problems.push(e.to_string()),
         Err(e) => problems.push(e.to_string()),
     };
     for (t, (i, j)) in tiles(nb).into_iter().enumerate() {

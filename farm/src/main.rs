@@ -46,6 +46,9 @@ enum Verb {
         stage: u32,
         #[arg(long, value_name = "I")]
         index: usize,
+        /// Print what the task did and its times as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Check every task output, then write the package (atomic).
     Link { dir: PathBuf },
@@ -111,16 +114,34 @@ fn run(args: Args, argv: &[String]) -> anyhow::Result<()> {
                     1 => "scan + ingest",
                     _ => "distance tiles + attenuation/encode",
                 };
-                let _ = writeln!(
-                    t,
-                    "  stage {}: {} tasks ({what}), after every earlier stage",
-                    s.stage, s.tasks
-                );
+                let _ = writeln!(t, "  stage {}: {} tasks ({what})", s.stage, s.tasks);
             }
             let _ = writeln!(t, "  then: cloudloop-farm link {}", work.display());
             cloudloop_cli::output::print_stdout(&t)?;
         }
-        Verb::Task { dir, stage, index } => cloudloop_farm::task::run(&dir, stage, index)?,
+        Verb::Task {
+            dir,
+            stage,
+            index,
+            json,
+        } => {
+            let r = cloudloop_farm::task::run(&dir, stage, index)?;
+            let text = if json {
+                format!("{}\n", serde_json::to_string(&r)?)
+            } else if stage == 1 {
+                format!(
+                    "stage 1 task {index}: {} frames ingested in {:.3} s\n",
+                    r.frames, r.ingest_seconds
+                )
+            } else {
+                format!(
+                    "stage 2 task {index}: {} tiles ({} pairs) in {:.3} s, {} frames encoded in \
+                     {:.3} s, reading {:.3} s\n",
+                    r.tiles, r.pairs, r.tile_seconds, r.frames, r.encode_seconds, r.read_seconds
+                )
+            };
+            cloudloop_cli::output::print_stdout(&text)?;
+        }
         Verb::Link { dir } => {
             let l = cloudloop_farm::link::link(&dir)?;
             for w in &l.warnings {

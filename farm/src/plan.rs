@@ -158,7 +158,10 @@ impl Plan {
             source,
         })?;
         let plan: Plan = serde_json::from_slice(&bytes).map_err(|e| {
-            FarmError::Plan(format!("{}: not a cloudloop-farm plan: {e}", path.display()))
+            FarmError::Plan(format!(
+                "{}: not a cloudloop-farm plan: {e}",
+                path.display()
+            ))
         })?;
         if plan.format != PLAN_FORMAT {
             return Err(FarmError::Plan(format!(

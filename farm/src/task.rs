@@ -5,6 +5,7 @@
 //! plan's hash; a rerun rewrites the same bytes.
 
 use std::path::Path;
+use std::time::Instant;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -47,8 +48,30 @@ impl Globals {
     }
 }
 
+/// What one task did and how long each part took (the per-task costs of docs/FARM.md).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct TaskReport {
+    pub stage: u32,
+    pub index: usize,
+    /// Frames this task ingested (stage 1) or encoded (stage 2).
+    pub frames: usize,
+    /// Voxels per frame.
+    pub voxels: usize,
+    /// Stage 2: distance tiles and frame pairs (i < j) computed.
+    pub tiles: usize,
+    pub pairs: usize,
+    /// Stage 2: frames read back from the stage-1 outputs (its block and each tile's blocks).
+    pub frames_read: usize,
+    /// Seconds: stage 1 reading + writing the frames; stage 2 reading the frames back, the
+    /// tiles, the per-frame stage.
+    pub ingest_seconds: f64,
+    pub read_seconds: f64,
+    pub tile_seconds: f64,
+    pub encode_seconds: f64,
+}
+
 /// Runs task `index` of `stage`.
-pub fn run(dir: &Path, stage: u32, index: usize) -> Result<(), FarmError> {
+pub fn run(dir: &Path, stage: u32, index: usize) -> Result<TaskReport, FarmError> {
     let (plan, hash) = Plan::read(dir)?;
     let tasks = plan.tasks(stage);
     if tasks == 0 {
@@ -75,7 +98,8 @@ pub fn run(dir: &Path, stage: u32, index: usize) -> Result<(), FarmError> {
 
 /// Stage 1: read block `k`'s frames, check them against the plan's hashes, write each frame's
 /// f32 voxels and the block's report.
-fn ingest_block(dir: &Path, plan: &Plan, hash: u64, k: usize) -> Result<(), FarmError> {
+fn ingest_block(dir: &Path, plan: &Plan, hash: u64, k: usize) -> Result<TaskReport, FarmError> {
+    let t0 = Instant::now();
     let opts = plan.options()?;
     let [a, b] = plan.blocks[k];
     let paths: Vec<_> = plan.inputs[a..b].iter().map(|i| i.path.clone()).collect();
@@ -111,7 +135,14 @@ fn ingest_block(dir: &Path, plan: &Plan, hash: u64, k: usize) -> Result<(), Farm
     };
     let json = serde_json::to_vec(&report).expect("a report serialises");
     artifact::write(&Plan::ingest_path(dir, k), hash, &json)?;
-    Ok(())
+    Ok(TaskReport {
+        stage: 1,
+        index: k,
+        frames: b - a,
+        voxels: report.dims.iter().product(),
+        ingest_seconds: t0.elapsed().as_secs_f64(),
+        ..TaskReport::default()
+    })
 }
 
 /// Every stage-1 report, checked against each other (one grid for the whole sequence).
@@ -185,7 +216,17 @@ fn load_frames(
 }
 
 /// Stage 2: this task's distance tiles, then block `k`'s frames encoded.
-fn distances_and_frames(dir: &Path, plan: &Plan, hash: u64, k: usize) -> Result<(), FarmError> {
+fn distances_and_frames(
+    dir: &Path,
+    plan: &Plan,
+    hash: u64,
+    k: usize,
+) -> Result<TaskReport, FarmError> {
+    let mut rep = TaskReport {
+        stage: 2,
+        index: k,
+        ..TaskReport::default()
+    };
     let opts = plan.options()?;
     let sun = normalise_sun(opts.sun)?;
     let g = globals(dir, plan, hash)?;
@@ -194,23 +235,44 @@ fn distances_and_frames(dir: &Path, plan: &Plan, hash: u64, k: usize) -> Result<
     let n = plan.inputs.len();
     let nb = plan.blocks.len();
     let dplan = DistancePlan::new(n, voxels, g.fits_f32);
+    rep.voxels = voxels;
+    let t = Instant::now();
     let own = load_frames(dir, hash, plan.blocks[k], voxels)?;
+    rep.read_seconds += t.elapsed().as_secs_f64();
+    rep.frames_read += own.len();
     for (t, (i, j)) in tiles(nb).into_iter().enumerate() {
         if t % nb != k {
             continue;
         }
+        let t = Instant::now();
         let rows = load_frames(dir, hash, plan.blocks[i], voxels)?;
-        let rrefs: Vec<&[f32]> = rows.iter().map(|f| f.as_slice()).collect();
-        let block = if i == j {
-            distance::distance_block(&dplan, &rrefs, None)
+        let cols = if i == j {
+            None
         } else {
-            let cols = load_frames(dir, hash, plan.blocks[j], voxels)?;
-            let crefs: Vec<&[f32]> = cols.iter().map(|f| f.as_slice()).collect();
-            distance::distance_block(&dplan, &rrefs, Some(&crefs))
+            Some(load_frames(dir, hash, plan.blocks[j], voxels)?)
+        };
+        rep.read_seconds += t.elapsed().as_secs_f64();
+        rep.frames_read += rows.len() + cols.as_ref().map_or(0, |c| c.len());
+        let t = Instant::now();
+        let rrefs: Vec<&[f32]> = rows.iter().map(|f| f.as_slice()).collect();
+        let block = match &cols {
+            None => {
+                rep.pairs += rows.len() * rows.len().saturating_sub(1) / 2;
+                distance::distance_block(&dplan, &rrefs, None)
+            }
+            Some(cols) => {
+                rep.pairs += rows.len() * cols.len();
+                let crefs: Vec<&[f32]> = cols.iter().map(|f| f.as_slice()).collect();
+                distance::distance_block(&dplan, &rrefs, Some(&crefs))
+            }
         };
         let bytes: Vec<u8> = block.iter().flat_map(|v| v.to_le_bytes()).collect();
         artifact::write(&Plan::tile_path(dir, i, j), hash, &bytes)?;
+        rep.tiles += 1;
+        rep.tile_seconds += t.elapsed().as_secs_f64();
     }
+    let t = Instant::now();
+    rep.frames = own.len();
     let mut enc = FrameEncoder::new(&opts, dims, sun, g.max_density(), &plan.output);
     let mut bytes = Vec::new();
     for frame in &own {
@@ -228,7 +290,8 @@ fn distances_and_frames(dir: &Path, plan: &Plan, hash: u64, k: usize) -> Result<
         }
     }
     artifact::write(&Plan::frames_path(dir, k), hash, &bytes)?;
-    Ok(())
+    rep.encode_seconds = t.elapsed().as_secs_f64();
+    Ok(rep)
 }
 
 fn put_u32(out: &mut Vec<u8>, v: usize) {

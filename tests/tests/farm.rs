@@ -39,7 +39,14 @@ fn write_frames(dir: &Path) -> Vec<String> {
         .collect()
 }
 
-const BAKE: [&str; 6] = ["--raw-dims", "12,10,8", "--interval", "3", "--sun", "0.2,0.3,0.9"];
+const BAKE: [&str; 6] = [
+    "--raw-dims",
+    "12,10,8",
+    "--interval",
+    "3",
+    "--sun",
+    "0.2,0.3,0.9",
+];
 
 fn one_shot(frames: &[String], out: &Path) -> Vec<u8> {
     let mut a: Vec<&str> = frames.iter().map(|s| s.as_str()).collect();
@@ -149,8 +156,14 @@ fn reruns_are_safe_and_link_names_missing_stale_and_changed() {
         task(&work, 1, i);
     }
     let err = run_err("cloudloop-farm", &["link", &w]);
-    assert!(err.contains("tile-0000-0003.f64: missing (stage 2 task 3"), "{err}");
-    assert!(err.contains("frames-0002.enc: missing (stage 2 task 2)"), "{err}");
+    assert!(
+        err.contains("tile-0000-0003.f64: missing (stage 2 task 3"),
+        "{err}"
+    );
+    assert!(
+        err.contains("frames-0002.enc: missing (stage 2 task 2)"),
+        "{err}"
+    );
     assert!(!out.exists());
 
     for i in 0..4 {
@@ -188,7 +201,10 @@ fn reruns_are_safe_and_link_names_missing_stale_and_changed() {
     // A new plan (other options) makes every earlier output stale.
     plan(&frames, &out, &work, 4, &["--extinction", "0.7"]);
     let err = run_err("cloudloop-farm", &["link", &w]);
-    assert!(err.contains("task-0000.json: stale (stage 1 task 0)"), "{err}");
+    assert!(
+        err.contains("task-0000.json: stale (stage 1 task 0)"),
+        "{err}"
+    );
 
     // An input changed since the plan is refused by the task that reads it, naming it.
     plan(&frames, &out, &work, 4, &[]);
@@ -209,6 +225,20 @@ fn reruns_are_safe_and_link_names_missing_stale_and_changed() {
         &["task", &w, "--stage", "2", "--index", "4"],
     );
     assert!(err.contains("--index 4: stage 2 has tasks 0 to 3"), "{err}");
+
+    // A VDB sequence is refused by plan, naming the file (not farmed yet).
+    let vdb = dir.path().join("cloud_0001.vdb");
+    std::fs::write(&vdb, b"not read").unwrap();
+    let v = vdb.display().to_string();
+    let o = out.display().to_string();
+    let err = run_err(
+        "cloudloop-farm",
+        &["plan", &v, "-o", &o, "--tasks", "2", "--work", &w],
+    );
+    assert!(
+        err.contains(&format!("{v}: the farm bake takes .raw and .npy frames")),
+        "{err}"
+    );
 }
 
 /// A free TCP port on localhost.
@@ -261,7 +291,9 @@ impl Cluster {
                 .iter()
                 .any(|d| Path::new(d).join(prog).exists());
             if !found {
-                return Err(format!("{prog} is not installed (apt-get install slurm-wlm munge)"));
+                return Err(format!(
+                    "{prog} is not installed (apt-get install slurm-wlm munge)"
+                ));
             }
         }
         for sub in ["state", "spool"] {
@@ -322,7 +354,10 @@ impl Cluster {
         let t = Instant::now();
         while !sock.exists() {
             if t.elapsed() > Duration::from_secs(10) {
-                return Err(format!("munged did not start: {}", tail(&dir.join("munged.out"))));
+                return Err(format!(
+                    "munged did not start: {}",
+                    tail(&dir.join("munged.out"))
+                ));
             }
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -386,7 +421,11 @@ fn slurm_job_arrays_link_to_the_one_shot_bytes() {
     // Every job: the arrays and the link job, from the script's report.
     let jobs: Vec<String> = err
         .lines()
-        .filter_map(|l| l.split("job array ").nth(1).or(l.split("link: job ").nth(1)))
+        .filter_map(|l| {
+            l.split("job array ")
+                .nth(1)
+                .or(l.split("link: job ").nth(1))
+        })
         .map(|s| s.split_whitespace().next().unwrap().to_string())
         .collect();
     assert_eq!(jobs.len(), 3, "{err}");
@@ -422,6 +461,10 @@ fn slurm_job_arrays_link_to_the_one_shot_bytes() {
     );
     assert!(logs.contains("linked "), "{logs}");
     // One log per array element and the link job's.
-    assert_eq!(std::fs::read_dir(work.join("logs")).unwrap().count(), 7, "{logs}");
+    assert_eq!(
+        std::fs::read_dir(work.join("logs")).unwrap().count(),
+        7,
+        "{logs}"
+    );
     drop(cluster);
 }

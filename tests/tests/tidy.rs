@@ -81,6 +81,13 @@ const DEPENDENCY_RULES: &[DepRule] = &[
         ],
         why: "libcloudloop, linked into engines, is the lean player and nothing else",
     },
+    DepRule {
+        package: "cloudloop-farm",
+        features: Features::All,
+        forbidden: &["cloudloop-player", "cloudloop-preview", "cloudloop-synth"],
+        why: "the farm moves the bake library's stages between processes: no player, renderer \
+              or simulator (png/gif come with cloudloop-cli's image helpers)",
+    },
 ];
 
 /// Every file of non-test code that contains `unsafe`: (path from the repository root, number

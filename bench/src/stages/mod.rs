@@ -3,7 +3,7 @@
 //! process), `player`, `export` (.vdb/.nvdb frames), `embed` (the C API and the Python
 //! iterator against the player), `blend` (eq. 5 vs eq. 6), `loops` (seamless loops vs a
 //! half-offset crossfade loop), the renderer (here, measured by `crate::render`), `scaling`, and
-//! `build_step` (`--if-changed` against the bake).
+//! `build_step` (`--if-changed` against the bake), `bounded` and `farm` (cloudloop-farm's tasks).
 
 mod attenuation;
 mod bake;
@@ -13,6 +13,7 @@ mod build_step;
 mod distance;
 mod embed;
 mod export;
+mod farm;
 mod loops;
 mod player;
 mod scaling;
