@@ -10,6 +10,7 @@ use cloudloop_bake::ingest;
 use cloudloop_cli::paths::{check_outputs, reject_dash};
 use cloudloop_cli::{note, Usage};
 use cloudloop_farm::plan::Plan;
+use cloudloop_farm::FarmError;
 
 /// Bake a cloud sequence on a farm: plan, run each stage as a job array, link.
 #[derive(Debug, Parser)]
@@ -54,40 +55,22 @@ enum Verb {
     Link { dir: PathBuf },
 }
 
-/// The bake-option words of the command line (everything after the verb that `plan` does not
-/// own), recorded in the plan for the tasks.
-fn bake_words(argv: &[String]) -> Vec<String> {
-    let own_with_value = ["-o", "--output", "--tasks", "--work"];
-    let takes_value = |w: &str| !matches!(w, "--clamp");
-    let mut words = Vec::new();
-    let mut it = argv.iter().skip(2);
-    while let Some(w) = it.next() {
-        if own_with_value.contains(&w.as_str()) {
-            it.next();
-        } else if own_with_value
-            .iter()
-            .any(|o| w.starts_with(&format!("{o}=")))
-        {
-        } else if w.starts_with("--") {
-            words.push(w.clone());
-            if !w.contains('=') && takes_value(w) {
-                if let Some(v) = it.next() {
-                    words.push(v.clone());
-                }
-            }
-        }
+/// Option errors are usage errors (exit 2), as `cloudloop-bake`'s.
+fn usage(e: FarmError) -> anyhow::Error {
+    match e {
+        FarmError::Options(m) => Usage(m).into(),
+        e => e.into(),
     }
-    words
 }
 
-fn run(args: Args, argv: &[String]) -> anyhow::Result<()> {
+fn run(args: Args) -> anyhow::Result<()> {
     match args.verb {
         Verb::Plan {
             inputs,
             output,
             tasks,
             work,
-            ..
+            bake,
         } => {
             reject_dash("-o", &output)?;
             if tasks == 0 {
@@ -99,7 +82,7 @@ fn run(args: Args, argv: &[String]) -> anyhow::Result<()> {
                 .map(|p| ("input frame", p.as_path()))
                 .collect();
             check_outputs(&named, &[("-o", &output)])?;
-            let plan = Plan::new(&inputs, &output, tasks, bake_words(argv))?;
+            let plan = Plan::new(&inputs, &output, tasks, &bake).map_err(usage)?;
             plan.write(&work)?;
             let mut t = String::new();
             let _ = writeln!(
@@ -125,7 +108,7 @@ fn run(args: Args, argv: &[String]) -> anyhow::Result<()> {
             index,
             json,
         } => {
-            let r = cloudloop_farm::task::run(&dir, stage, index)?;
+            let r = cloudloop_farm::task::run(&dir, stage, index).map_err(usage)?;
             let text = if json {
                 format!("{}\n", serde_json::to_string(&r)?)
             } else if stage == 1 {
@@ -160,9 +143,6 @@ fn run(args: Args, argv: &[String]) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    let argv: Vec<String> = std::env::args().collect();
     let args = Args::parse();
-    cloudloop_cli::main("cloudloop-farm", || {
-        run(args, &argv).map(|()| ExitCode::SUCCESS)
-    })
+    cloudloop_cli::main("cloudloop-farm", || run(args).map(|()| ExitCode::SUCCESS))
 }

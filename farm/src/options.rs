@@ -23,6 +23,9 @@ enum RawTypeArg {
     U8,
 }
 
+/// The largest `--interval` (as `cloudloop-bake`'s).
+pub const MAX_INTERVAL: usize = 1_000_000;
+
 fn parse_bits(s: &str) -> Result<u8, String> {
     match s {
         "8" => Ok(8),
@@ -91,6 +94,82 @@ impl BakeArgs {
         Words::try_parse_from(words)
             .map(|w| w.bake)
             .map_err(|e| e.to_string())
+    }
+
+    /// The words that parse back to these options ([`BakeArgs::from_words`]): every option,
+    /// numbers in Rust's shortest round-trip form, so the tasks get exactly the same values.
+    pub fn to_words(&self) -> Vec<String> {
+        let v3 = |v: [f32; 3]| format!("{},{},{}", v[0], v[1], v[2]);
+        let mut w: Vec<String> = vec![
+            "--grid".into(),
+            self.grid.clone(),
+            "--sun".into(),
+            v3(self.sun),
+            "--extinction".into(),
+            self.extinction.to_string(),
+            "--interval".into(),
+            self.interval.to_string(),
+            "--codec".into(),
+            match self.codec {
+                CodecArg::Zstd => "zstd",
+                CodecArg::Raw => "raw",
+            }
+            .into(),
+            "--level".into(),
+            self.level.to_string(),
+            "--bits".into(),
+            self.bits.to_string(),
+            "--raw-type".into(),
+            match self.raw_type {
+                RawTypeArg::F32 => "f32",
+                RawTypeArg::F16 => "f16",
+                RawTypeArg::U8 => "u8",
+            }
+            .into(),
+        ];
+        let opt = |w: &mut Vec<String>, flag: &str, v: Option<String>| {
+            if let Some(v) = v {
+                w.extend([flag.to_string(), v]);
+            }
+        };
+        opt(&mut w, "--sigma", self.sigma.map(|v| v.to_string()));
+        opt(&mut w, "--prune", self.prune.map(|v| v.to_string()));
+        opt(&mut w, "--alpha", self.alpha.map(|v| v.to_string()));
+        opt(
+            &mut w,
+            "--chunk-slices",
+            self.chunk_slices.map(|v| v.to_string()),
+        );
+        opt(
+            &mut w,
+            "--raw-dims",
+            self.raw_dims.map(|d| format!("{},{},{}", d[0], d[1], d[2])),
+        );
+        if self.clamp {
+            w.push("--clamp".into());
+        }
+        w
+    }
+
+    /// The checks of `cloudloop-bake`'s command line that the library does not make: `--level`
+    /// in zstd's range, `--interval` at most [`MAX_INTERVAL`].
+    pub fn check(&self) -> Result<(), String> {
+        if !(1..=MAX_INTERVAL).contains(&self.interval) {
+            return Err(format!(
+                "--interval {}: must be between 1 and {MAX_INTERVAL}",
+                self.interval
+            ));
+        }
+        let levels = zstd::compression_level_range();
+        if !levels.contains(&self.level) {
+            return Err(format!(
+                "--level {}: zstd levels are {} to {}",
+                self.level,
+                levels.start(),
+                levels.end()
+            ));
+        }
+        Ok(())
     }
 
     /// The options of the bake.

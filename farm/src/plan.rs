@@ -42,7 +42,8 @@ pub struct Plan {
     /// The package `link` writes.
     pub output: PathBuf,
     pub inputs: Vec<PlanInput>,
-    /// The bake options as given (`cloudloop-bake` flags), parsed again by every task.
+    /// The bake options as `cloudloop-bake` flags (every option, `BakeArgs::to_words`), parsed
+    /// again by every task.
     pub bake_args: Vec<String>,
     /// Their canonical record (what the package records; `source_hash` names the hash).
     pub bake_options: Vec<BakeOption>,
@@ -73,9 +74,10 @@ impl Plan {
         inputs: &[PathBuf],
         output: &Path,
         tasks: usize,
-        bake_args: Vec<String>,
+        args: &BakeArgs,
     ) -> Result<Plan, FarmError> {
-        let args = BakeArgs::from_words(&bake_args).map_err(FarmError::Options)?;
+        args.check().map_err(FarmError::Options)?;
+        let bake_args = args.to_words();
         let opts = args.options();
         check_options(&opts, output)?;
         check_inputs(inputs, &opts)?;
@@ -210,26 +212,26 @@ impl Plan {
 /// (one kind, `--raw-dims` for raw), at least 2m + 2 of them.
 fn check_inputs(inputs: &[PathBuf], opts: &BakeOptions) -> Result<(), FarmError> {
     let Some(first) = inputs.first() else {
-        return Err(FarmError::Options("no input frames".into()));
+        return Err(FarmError::Plan("no input frames".into()));
     };
     let kind = InputKind::from_path(first);
     for p in inputs {
         match InputKind::from_path(p) {
             Some(InputKind::Vdb) => {
-                return Err(FarmError::Options(format!(
+                return Err(FarmError::Plan(format!(
                     "{}: the farm bake takes .raw and .npy frames (a VDB sequence's union box \
                      is not yet planned across tasks): bake it with cloudloop-bake",
                     p.display()
                 )))
             }
             None => {
-                return Err(FarmError::Options(format!(
+                return Err(FarmError::Plan(format!(
                     "{}: not a frame file (.raw or .npy)",
                     p.display()
                 )))
             }
             k if k != kind => {
-                return Err(FarmError::Options(format!(
+                return Err(FarmError::Plan(format!(
                     "{}: mixes frame kinds with {}",
                     p.display(),
                     first.display()
@@ -239,14 +241,14 @@ fn check_inputs(inputs: &[PathBuf], opts: &BakeOptions) -> Result<(), FarmError>
         }
     }
     if kind == Some(InputKind::Raw) && opts.raw.is_none() {
-        return Err(FarmError::Options(format!(
+        return Err(FarmError::Plan(format!(
             "{}: .raw frames need --raw-dims",
             first.display()
         )));
     }
     let min = ingest_options(opts).min_frames;
     if inputs.len() < min {
-        return Err(FarmError::Options(format!(
+        return Err(FarmError::Plan(format!(
             "{} frames: interval {} needs at least {min}",
             inputs.len(),
             opts.transition.interval

@@ -127,6 +127,88 @@ fn tasks_in_any_order_link_to_the_one_shot_bytes() {
     }
 }
 
+#[test]
+fn every_bake_option_reaches_the_tasks() {
+    let dir = tempdir();
+    let frames = write_frames(&dir.path().join("frames"));
+    for extra in [
+        &[
+            "--extinction",
+            "0.8",
+            "--sigma",
+            "0.2",
+            "--prune",
+            "0.02",
+            "--alpha",
+            "0.9",
+            "--codec",
+            "raw",
+            "--bits",
+            "16",
+            "--chunk-slices",
+            "3",
+            "--clamp",
+        ][..],
+        &["--level", "-3", "--grid", "other", "--raw-type", "f32"][..],
+    ] {
+        let a = dir.path().join("a.cloudloop");
+        let mut args: Vec<&str> = frames.iter().map(|s| s.as_str()).collect();
+        let o = a.display().to_string();
+        args.extend(BAKE);
+        args.extend(extra);
+        args.extend(["-o", &o, "-q"]);
+        run_ok("cloudloop-bake", &args);
+        let work = dir.path().join("w");
+        let out = dir.path().join("b.cloudloop");
+        plan(&frames, &out, &work, 3, extra);
+        for (s, k) in stages(&work) {
+            for i in 0..k {
+                task(&work, s, i);
+            }
+        }
+        run_ok("cloudloop-farm", &["link", &work.display().to_string()]);
+        assert!(
+            std::fs::read(&out).unwrap() == std::fs::read(&a).unwrap(),
+            "{extra:?}: the linked package differs from the one-shot bake"
+        );
+    }
+    // The command-line checks of cloudloop-bake, before any work.
+    let work = dir.path().join("w2");
+    let out = dir.path().join("c.cloudloop");
+    for (bad, msg) in [
+        (&["--level", "99"][..], "--level 99: zstd levels are"),
+        (
+            &["--interval", "2000000"][..],
+            "--interval 2000000: must be between 1 and",
+        ),
+    ] {
+        let mut a: Vec<String> = vec!["plan".into()];
+        a.extend(frames.iter().cloned());
+        a.extend(["--raw-dims", "12,10,8"].map(String::from));
+        a.extend(bad.iter().map(|s| s.to_string()));
+        a.extend([
+            "-o".into(),
+            out.display().to_string(),
+            "--tasks".into(),
+            "2".into(),
+        ]);
+        a.extend(["--work".into(), work.display().to_string()]);
+        let a: Vec<&str> = a.iter().map(|s| s.as_str()).collect();
+        let err = run_usage(&a);
+        assert!(err.contains(msg), "{err}");
+        assert!(!work.join("plan.json").exists());
+    }
+}
+
+/// Runs cloudloop-farm and requires a usage error: exit 2, a message, no panic.
+fn run_usage(args: &[&str]) -> String {
+    let out = cloudloop_tests::run("cloudloop-farm", args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+    assert!(err.contains("error") && !err.contains("panicked"), "{err}");
+    err
+}
+
 /// Every file under `dir` with its bytes, sorted by path.
 fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     let mut v = Vec::new();
@@ -220,10 +302,7 @@ fn reruns_are_safe_and_link_names_missing_stale_and_changed() {
         "{err}"
     );
     // An out-of-range task: a clear error.
-    let err = run_err(
-        "cloudloop-farm",
-        &["task", &w, "--stage", "2", "--index", "4"],
-    );
+    let err = run_usage(&["task", &w, "--stage", "2", "--index", "4"]);
     assert!(err.contains("--index 4: stage 2 has tasks 0 to 3"), "{err}");
 
     // A VDB sequence is refused by plan, naming the file (not farmed yet).
@@ -408,44 +487,8 @@ fn slurm_job_arrays_link_to_the_one_shot_bytes() {
     let work = dir.path().join("w");
     let out = dir.path().join("b.cloudloop");
     plan(&frames, &out, &work, 3, &[]);
-    let script = root().join("scripts/slurm-bake.sh");
-    let o = cluster
-        .cmd("bash")
-        .arg(&script)
-        .arg(&work)
-        .env("CLOUDLOOP_FARM", bin("cloudloop-farm"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(o.status.success(), "slurm-bake.sh failed: {err}");
-    // Every job: the arrays and the link job, from the script's report.
-    let jobs: Vec<String> = err
-        .lines()
-        .filter_map(|l| {
-            l.split("job array ")
-                .nth(1)
-                .or(l.split("link: job ").nth(1))
-        })
-        .map(|s| s.split_whitespace().next().unwrap().to_string())
-        .collect();
-    assert_eq!(jobs.len(), 3, "{err}");
-    let t = Instant::now();
-    loop {
-        let q = cluster
-            .cmd("squeue")
-            .args(["-h", "-j", &jobs.join(",")])
-            .output()
-            .unwrap();
-        if q.status.success() && q.stdout.is_empty() {
-            break;
-        }
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "jobs still queued after 120 s: {}",
-            String::from_utf8_lossy(&q.stdout)
-        );
-        std::thread::sleep(Duration::from_millis(300));
-    }
+    let jobs = submit(&cluster, &work);
+    wait_for(&cluster, &jobs);
     let logs = std::fs::read_dir(work.join("logs"))
         .unwrap()
         .map(|e| {
@@ -466,5 +509,74 @@ fn slurm_job_arrays_link_to_the_one_shot_bytes() {
         7,
         "{logs}"
     );
+
+    // A failing task (an input changed after the plan) cancels the later stages and the link
+    // instead of leaving them pending forever (--kill-on-invalid-dep=yes).
+    let work = dir.path().join("w2");
+    let out = dir.path().join("c.cloudloop");
+    plan(&frames, &out, &work, 3, &[]);
+    let mut f = std::fs::read(&frames[0]).unwrap();
+    f[0] ^= 0x40;
+    std::fs::write(&frames[0], &f).unwrap();
+    let jobs = submit(&cluster, &work);
+    wait_for(&cluster, &jobs);
+    assert!(!out.exists(), "linked despite a failed task");
+    let log0 = std::fs::read_to_string(work.join("logs/stage-1-0.log")).unwrap();
+    assert!(log0.contains("changed since the plan"), "{log0}");
+    assert!(
+        !work.join("logs/link.log").exists(),
+        "the link job ran after a failed stage"
+    );
     drop(cluster);
+}
+
+/// Runs scripts/slurm-bake.sh on `work`; returns every job id it reported.
+fn submit(cluster: &Cluster, work: &Path) -> Vec<String> {
+    let o = cluster
+        .cmd("bash")
+        .arg(root().join("scripts/slurm-bake.sh"))
+        .arg(work)
+        .env("CLOUDLOOP_FARM", bin("cloudloop-farm"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "slurm-bake.sh failed: {err}");
+    let jobs: Vec<String> = err
+        .lines()
+        .filter_map(|l| {
+            l.split("job array ")
+                .nth(1)
+                .or(l.split("link: job ").nth(1))
+        })
+        .map(|s| s.split_whitespace().next().unwrap().to_string())
+        .collect();
+    assert_eq!(jobs.len(), 3, "{err}");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        stdout.trim(),
+        jobs[2],
+        "the script prints the link job's id"
+    );
+    jobs
+}
+
+/// Waits (at most 120 s) until `squeue` lists none of `jobs`.
+fn wait_for(cluster: &Cluster, jobs: &[String]) {
+    let t = Instant::now();
+    loop {
+        let q = cluster
+            .cmd("squeue")
+            .args(["-h", "-j", &jobs.join(",")])
+            .output()
+            .unwrap();
+        if q.status.success() && q.stdout.is_empty() {
+            return;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "jobs still queued after 120 s: {}",
+            String::from_utf8_lossy(&q.stdout)
+        );
+        std::thread::sleep(Duration::from_millis(300));
+    }
 }
