@@ -87,18 +87,54 @@ pub fn read(path: &Path, plan: u64, what: &str) -> Result<Vec<u8>, ArtifactError
     Ok(bytes)
 }
 
-/// Checks the stamp and the payload's hash of an output already read.
-fn check_header(path: &Path, plan: u64, what: &str, bytes: &[u8]) -> Result<(), ArtifactError> {
+/// Checks that `path` exists and carries `plan`'s stamp and its full length, reading only the
+/// header (the payload's hash is checked when [`read`] reads it).
+pub fn check(path: &Path, plan: u64, what: &str) -> Result<(), ArtifactError> {
+    use std::io::Read;
+    let io = |source: std::io::Error| match source.kind() {
+        std::io::ErrorKind::NotFound => ArtifactError::Missing {
+            path: path.to_path_buf(),
+            what: what.into(),
+        },
+        _ => ArtifactError::Io {
+            path: path.to_path_buf(),
+            action: "cannot read",
+            source,
+        },
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let len = f.metadata().map_err(io)?.len();
+    let mut head = Vec::with_capacity(HEADER);
+    (&mut f)
+        .take(HEADER as u64)
+        .read_to_end(&mut head)
+        .map_err(io)?;
     let damaged = |why: String| ArtifactError::Damaged {
         path: path.to_path_buf(),
         what: what.into(),
         why,
     };
-    if bytes.len() < HEADER || &bytes[..8] != MAGIC {
-        return Err(damaged("not a cloudloop-farm task output".into()));
+    stamp(path, plan, what, &head)?;
+    let want = u64::from_le_bytes(head[16..24].try_into().expect("8 bytes"));
+    if len != HEADER as u64 + want {
+        return Err(damaged(format!(
+            "{} payload bytes, the header says {want}",
+            len.saturating_sub(HEADER as u64)
+        )));
     }
-    let word = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
-    let found = word(8);
+    Ok(())
+}
+
+/// Checks the magic and the plan hash of a header.
+fn stamp(path: &Path, plan: u64, what: &str, bytes: &[u8]) -> Result<(), ArtifactError> {
+    if bytes.len() < HEADER || &bytes[..8] != MAGIC {
+        return Err(ArtifactError::Damaged {
+            path: path.to_path_buf(),
+            what: what.into(),
+            why: "not a cloudloop-farm task output".into(),
+        });
+    }
+    let found = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes"));
     if found != plan {
         return Err(ArtifactError::Stale {
             path: path.to_path_buf(),
@@ -107,6 +143,18 @@ fn check_header(path: &Path, plan: u64, what: &str, bytes: &[u8]) -> Result<(), 
             plan,
         });
     }
+    Ok(())
+}
+
+/// Checks the stamp and the payload's hash of an output already read.
+fn check_header(path: &Path, plan: u64, what: &str, bytes: &[u8]) -> Result<(), ArtifactError> {
+    let damaged = |why: String| ArtifactError::Damaged {
+        path: path.to_path_buf(),
+        what: what.into(),
+        why,
+    };
+    stamp(path, plan, what, bytes)?;
+    let word = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
     let len = word(16);
     if len != (bytes.len() - HEADER) as u64 {
         return Err(damaged(format!(

@@ -9,7 +9,7 @@ use cloudloop_bake::pipeline::{check_options, metadata, FrameEncoder};
 use cloudloop_bake::transition;
 use cloudloop_format::{EncodedChunk, PackageWriter};
 
-use crate::artifact::{self, ArtifactError};
+use crate::artifact;
 use crate::plan::{tiles, Plan};
 use crate::task::{decode_frames, globals};
 use crate::FarmError;
@@ -22,18 +22,15 @@ pub struct Linked {
     pub warnings: Vec<String>,
 }
 
-/// Every output of stages 2 (tiles, encoded blocks): the first problem of each, all named.
+/// Every output of stage 2 (tiles, encoded blocks), by its header and length: the problem of
+/// each, all named (a damaged payload is found when it is read).
 fn check_outputs(dir: &Path, plan: &Plan, hash: u64) -> Result<(), FarmError> {
     let nb = plan.blocks.len();
     let mut problems: Vec<String> = Vec::new();
-    let mut check = |path: &Path, what: String| match artifact::read(path, hash, &what) {
-        Ok(_) => {}
-        Err(
-            e @ (ArtifactError::Missing { .. }
-            | ArtifactError::Stale { .. }
-            | ArtifactError::Damaged { .. }),
-        ) => problems.push(e.to_string()),
-        Err(e) => problems.push(e.to_string()),
+    let mut check = |path: &Path, what: String| {
+        if let Err(e) = artifact::check(path, hash, &what) {
+            problems.push(e.to_string());
+        }
     };
     for (t, (i, j)) in tiles(nb).into_iter().enumerate() {
         check(

@@ -236,10 +236,7 @@ fn distances_and_frames(
     let nb = plan.blocks.len();
     let dplan = DistancePlan::new(n, voxels, g.fits_f32);
     rep.voxels = voxels;
-    let t = Instant::now();
-    let own = load_frames(dir, hash, plan.blocks[k], voxels)?;
-    rep.read_seconds += t.elapsed().as_secs_f64();
-    rep.frames_read += own.len();
+    // The tiles first, then the own block: at most two blocks of frames resident at a time.
     for (t, (i, j)) in tiles(nb).into_iter().enumerate() {
         if t % nb != k {
             continue;
@@ -271,6 +268,10 @@ fn distances_and_frames(
         rep.tiles += 1;
         rep.tile_seconds += t.elapsed().as_secs_f64();
     }
+    let t = Instant::now();
+    let own = load_frames(dir, hash, plan.blocks[k], voxels)?;
+    rep.read_seconds += t.elapsed().as_secs_f64();
+    rep.frames_read += own.len();
     let t = Instant::now();
     rep.frames = own.len();
     let mut enc = FrameEncoder::new(&opts, dims, sun, g.max_density(), &plan.output);

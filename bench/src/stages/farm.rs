@@ -1,5 +1,6 @@
 //! The farm bake (`cloudloop-farm`, issue 15, part 3): every task of a plan run here one after
-//! the other as child processes, each task's own times (`task --json`), the link, and the
+//! the other as child processes (each the fastest of 3 runs: tasks are idempotent), each task's
+//! own times (`task --json`), the link, and the
 //! one-shot bake of the same frames; the per-unit costs (per frame-voxel ingested, read back and
 //! encoded, per pair-voxel of D, per frame-voxel linked) and, from them, the estimate of
 //! ARCHITECTURE.md: 2000 frames of 512³ on 100 nodes.
@@ -29,6 +30,21 @@ fn farm(bin: &std::path::Path, args: &[String]) -> anyhow::Result<child::ChildRu
     Ok(run)
 }
 
+/// Repetitions of every task and of the link (tasks are idempotent); the fastest counts.
+const REPS: usize = 3;
+
+/// The fastest of [`REPS`] runs.
+fn best(bin: &std::path::Path, args: &[String]) -> anyhow::Result<child::ChildRun> {
+    let mut b = farm(bin, args)?;
+    for _ in 1..REPS {
+        let r = farm(bin, args)?;
+        if r.wall < b.wall {
+            b = r;
+        }
+    }
+    Ok(b)
+}
+
 impl Ctx {
     pub fn farm(&mut self, r: &mut Report) -> anyhow::Result<()> {
         let (n, side, tasks) = self.cfg.farm;
@@ -44,7 +60,13 @@ impl Ctx {
         let linked = self.tmp.join("farm-linked.cloudloop");
         let work = self.tmp.join("farm-work");
         let raw = child::raw_args([side; 3]);
-        let b = child::bake(&self.bins.bake, &paths, &one, &raw)?;
+        let mut b = child::bake(&self.bins.bake, &paths, &one, &raw)?;
+        for _ in 1..REPS {
+            let r = child::bake(&self.bins.bake, &paths, &one, &raw)?;
+            if r.wall < b.wall {
+                b = r;
+            }
+        }
 
         let mut args: Vec<String> = vec!["plan".into()];
         args.extend(paths.iter().map(|p| p.display().to_string()));
@@ -64,7 +86,7 @@ impl Ctx {
         let (mut pairs, mut frames_read) = (0u64, 0u64);
         for stage in [1u32, 2] {
             for i in 0..tasks.min(n) {
-                let run = farm(
+                let run = best(
                     &bin,
                     &[
                         "task".into(),
@@ -94,7 +116,7 @@ impl Ctx {
                 }
             }
         }
-        let link = farm(&bin, &["link".into(), w.clone()])?;
+        let link = best(&bin, &["link".into(), w.clone()])?;
         let same = std::fs::read(&one)? == std::fs::read(&linked)?;
         let _ = std::fs::remove_dir_all(&work);
         let _ = std::fs::remove_file(&one);
@@ -106,7 +128,10 @@ impl Ctx {
         let v = (side * side * side) as f64;
         let nf = n as f64;
         let farm_total = plan.wall + s1_wall + s2_wall + link.wall;
-        r.row("one-shot cloudloop-bake wall", secs(b.wall));
+        r.row(
+            "one-shot cloudloop-bake wall (best of 3, as every task)",
+            secs(b.wall),
+        );
         r.row("plan (hashes every input)", secs(plan.wall));
         r.row(
             "stage 1: sum of task walls (slowest task)",
