@@ -332,11 +332,20 @@ fn free_port() -> u16 {
 /// The daemons of the test cluster: killed and reaped on drop, on success or failure.
 struct Cluster {
     conf: PathBuf,
+    user: String,
     children: Vec<Child>,
 }
 
 impl Drop for Cluster {
     fn drop(&mut self) {
+        // Jobs still queued or running (a failed assertion) go first, so that no job step
+        // outlives the daemons; this controller is the test's own.
+        if self.children.len() == 3 {
+            let _ = self
+                .cmd("scancel")
+                .args(["--quiet", "--user", &self.user])
+                .status();
+        }
         for c in self.children.iter_mut().rev() {
             let _ = c.kill();
             let _ = c.wait();
@@ -418,6 +427,7 @@ impl Cluster {
         .unwrap();
         let mut c = Cluster {
             conf,
+            user,
             children: Vec::new(),
         };
         c.spawn(
