@@ -64,6 +64,10 @@ pub struct Config {
     pub bounded_big: (usize, usize, u64),
     /// `--only bounded`: the machine limits and the bounded-bake sections alone.
     pub only_bounded: bool,
+    /// The farm bake: frames, side, tasks per stage.
+    pub farm: (usize, usize, usize),
+    /// `--only farm`: the machine limits and the farm section alone.
+    pub only_farm: bool,
 }
 
 impl Config {
@@ -89,6 +93,8 @@ impl Config {
             bounded_budget: 32 << 20,
             bounded_big: (256, 64, 64 << 20),
             only_bounded: false,
+            farm: (64, 64, 4),
+            only_farm: false,
         }
     }
     fn full() -> Config {
@@ -113,6 +119,8 @@ impl Config {
             bounded_budget: 64 << 20,
             bounded_big: (big_frames(), 128, 2 << 30),
             only_bounded: false,
+            farm: (128, 128, 8),
+            only_farm: false,
         }
     }
 }
@@ -147,7 +155,7 @@ fn sky_samples() -> Vec<PathBuf> {
 
 const USAGE: &str =
     "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer
-                       | --only bounded | --only cycles]
+                       | --only bounded | --only cycles | --only farm]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
@@ -156,6 +164,7 @@ const USAGE: &str =
                      sample folders listed in CLOUDLOOP_BENCH_SKY_SAMPLES, colon-separated)
   --only viewer      the GPU viewer (cloudloop-view --headless) against the CPU renderer only
   --only bounded     the machine limits and the bounded-bake (--memory) sections only
+  --only farm        the machine limits and the farm-bake (cloudloop-farm) section only
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -191,9 +200,10 @@ fn main() -> ExitCode {
         Some("skylight") => cfg.only_skylight = true,
         Some("viewer") => cfg.only_viewer = true,
         Some("bounded") => cfg.only_bounded = true,
+        Some("farm") => cfg.only_farm = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded and cycles\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles and farm\n{USAGE}"
             );
             return ExitCode::from(2);
         }
@@ -265,6 +275,11 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         r.summary();
         return r.take_write_error().map_or(Ok(()), Err);
     }
+    if cfg.only_farm {
+        ctx.farm(&mut r)?;
+        r.summary();
+        return Ok(());
+    }
     if cfg.only_bounded {
         ctx.bounded(&mut r)?;
         r.summary();
@@ -298,6 +313,7 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
     ctx.scaling(&mut r)?;
     ctx.build_step(&mut r)?;
     ctx.bounded(&mut r)?;
+    ctx.farm(&mut r)?;
 
     r.summary();
     r.section("end");
