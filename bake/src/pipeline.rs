@@ -478,6 +478,26 @@ pub(crate) fn summarise(
     }
 }
 
+/// The transitions stage of both paths: the model from D, its warnings told and kept.
+pub(crate) fn transitions_stage(
+    d: &[f64],
+    n: usize,
+    opts: &BakeOptions,
+    obs: &dyn Observer,
+    clock: &mut StageClock,
+    warnings: &mut Vec<String>,
+) -> Result<transition::TransitionModel, BakeError> {
+    let t = clock.start(Stage::Transitions, 1);
+    let model = transition::build_transitions(d, n, &opts.transition)?;
+    for w in &model.warnings {
+        obs.warn(w);
+    }
+    warnings.extend(model.warnings.iter().cloned());
+    obs.advance(1);
+    clock.end(Stage::Transitions, t);
+    Ok(model)
+}
+
 /// Times the stages for the summary and tells the observer.
 pub(crate) struct StageClock<'a> {
     obs: &'a dyn Observer,
@@ -550,14 +570,7 @@ pub fn bake_in_memory(
     clock.end(Stage::Distances, t);
 
     // Transitions.
-    let t = clock.start(Stage::Transitions, 1);
-    let model = transition::build_transitions(&d, n, &opts.transition)?;
-    for w in &model.warnings {
-        obs.warn(w);
-    }
-    warnings.extend(model.warnings.iter().cloned());
-    obs.advance(1);
-    clock.end(Stage::Transitions, t);
+    let model = transitions_stage(&d, n, opts, obs, &mut clock, &mut warnings)?;
 
     // Per-frame attenuation (eq. 3), quantization, chunked compression, streamed to the writer.
     let t = clock.start(Stage::Frames, n as u64);

@@ -35,10 +35,9 @@ use cloudloop_format::{EncodedChunk, FrameSummary, PackageWriter};
 use crate::distance::{self, DistancePlan};
 use crate::ingest::{self, OwnFrame};
 use crate::pipeline::{
-    check_options, frame_summary, ingest_options, metadata, summarise, BakeError, BakeOptions,
-    BakeSummary, FrameEncoder, Observer, Stage, StageClock,
+    check_options, frame_summary, ingest_options, metadata, summarise, transitions_stage,
+    BakeError, BakeOptions, BakeSummary, FrameEncoder, Observer, Stage, StageClock,
 };
-use crate::transition;
 
 pub use budget::{choose_path, matrix_bytes, scan_bytes, Budget, StagePlan};
 use spill::SpillCache;
@@ -232,14 +231,7 @@ pub fn bake_bounded(
     clock.end(Stage::Distances, t);
 
     // 3. Transitions.
-    let t = clock.start(Stage::Transitions, 1);
-    let model = transition::build_transitions(&d, n, &opts.transition)?;
-    for w in &model.warnings {
-        obs.warn(w);
-    }
-    warnings.extend(model.warnings.iter().cloned());
-    obs.advance(1);
-    clock.end(Stage::Transitions, t);
+    let model = transitions_stage(&d, n, opts, obs, &mut clock, &mut warnings)?;
 
     // 4. Per frame: read back, attenuation + quantize + encode, append.
     let t = clock.start(Stage::Frames, n as u64);
