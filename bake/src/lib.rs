@@ -22,6 +22,7 @@ pub mod quantize;
 pub mod record;
 pub mod skylight;
 pub mod staged;
+mod stages;
 pub mod transition;
 
 /// The examples of `bake/README.md`, compiled by `cargo test --doc` so that they stay true.

@@ -18,6 +18,7 @@ use crate::distance;
 use crate::ingest::{self, IngestOptions, RawSpec};
 use crate::quantize::{attenuation_channel, density_channel, quantize_into, skylight_channel};
 use crate::skylight;
+pub(crate) use crate::stages::{transitions_stage, StageClock};
 use crate::transition::{self, TransitionOptions};
 
 /// Default sun direction (toward the sun, index space, z up): high and from the +x/-y side.
@@ -475,54 +476,6 @@ pub(crate) fn summarise(
         extinction_auto: extinction.1,
         warnings,
         memory: None,
-    }
-}
-
-/// The transitions stage of both paths: the model from D, its warnings told and kept.
-pub(crate) fn transitions_stage(
-    d: &[f64],
-    n: usize,
-    opts: &BakeOptions,
-    obs: &dyn Observer,
-    clock: &mut StageClock,
-    warnings: &mut Vec<String>,
-) -> Result<transition::TransitionModel, BakeError> {
-    let t = clock.start(Stage::Transitions, 1);
-    let model = transition::build_transitions(d, n, &opts.transition)?;
-    for w in &model.warnings {
-        obs.warn(w);
-    }
-    warnings.extend(model.warnings.iter().cloned());
-    obs.advance(1);
-    clock.end(Stage::Transitions, t);
-    Ok(model)
-}
-
-/// Times the stages for the summary and tells the observer.
-pub(crate) struct StageClock<'a> {
-    obs: &'a dyn Observer,
-    pub stages: Vec<StageTime>,
-}
-
-impl<'a> StageClock<'a> {
-    pub fn new(obs: &'a dyn Observer) -> Self {
-        StageClock {
-            obs,
-            stages: Vec::new(),
-        }
-    }
-    /// Start `stage` with `total` steps; returns its start time for [`StageClock::end`].
-    pub fn start(&self, stage: Stage, total: u64) -> Instant {
-        self.obs.stage_start(stage, total);
-        Instant::now()
-    }
-    pub fn end(&mut self, stage: Stage, t: Instant) {
-        let s = t.elapsed().as_secs_f64();
-        self.obs.stage_end(stage, s);
-        self.stages.push(StageTime {
-            stage: stage.name(),
-            seconds: s,
-        });
     }
 }
 
