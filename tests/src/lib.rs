@@ -73,6 +73,16 @@ pub fn sample(name: &str) -> PathBuf {
 }
 
 /// A fresh temporary directory.
+/// Names in a folder, sorted (what a failed command left behind, for example).
+pub fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
 pub fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().expect("tempdir")
 }

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use cloudloop_tests::{bin, run, run_err, run_ok, tempdir, write_slow_frames, SLOW_DIMS};
+use cloudloop_tests::{bin, listing, run, run_err, run_ok, tempdir, write_slow_frames, SLOW_DIMS};
 
 /// The process's own overhead beyond the budget (code, thread stacks, codec contexts, allocator
 /// slack): 6-12 MiB measured, flat in n (BENCHMARKS.md); the bench's goal allows 16 MiB.
@@ -16,15 +16,6 @@ const OVERHEAD: u64 = 16 << 20;
 
 fn raw_dims() -> String {
     format!("{},{},{}", SLOW_DIMS[0], SLOW_DIMS[1], SLOW_DIMS[2])
-}
-
-fn names(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
 }
 
 #[test]
@@ -69,7 +60,10 @@ fn memory_bounds_the_peak_resident_set_and_the_package_is_the_same() {
     assert!(m["block_frames"].as_u64().unwrap() < 10, "{m}");
     assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap());
     // The spill cache went with the bake.
-    assert_eq!(names(dir.path()), ["a.cloudloop", "b.cloudloop", "frames"]);
+    assert_eq!(
+        listing(dir.path()),
+        ["a.cloudloop", "b.cloudloop", "frames"]
+    );
 
     // The same bound as /usr/bin/time measures it (GNU time, where installed).
     if Path::new("/usr/bin/time").exists() {
@@ -107,7 +101,7 @@ fn a_budget_below_the_need_is_refused_with_the_number() {
         "{e}"
     );
     assert!(e.contains("40 frames of 64x64x64 voxels"), "{e}");
-    assert_eq!(names(dir.path()).len(), 40, "something left behind");
+    assert_eq!(listing(dir.path()).len(), 40, "something left behind");
     let e = run(
         "cloudloop-bake",
         &[
@@ -176,14 +170,14 @@ fn the_spill_cache_goes_on_sigterm_and_after_sigkill_with_the_next_bake() {
         .unwrap();
     assert!(term.success());
     assert!(!child.wait().unwrap().success());
-    assert_eq!(names(&tmp), Vec::<String>::new());
+    assert_eq!(listing(&tmp), Vec::<String>::new());
     // SIGKILL: nothing can clean up; the next bake does.
     let (mut child, spill) = spilling_bake(&args, &tmp);
     child.kill().unwrap();
     child.wait().unwrap();
-    assert_eq!(names(&tmp), [spill]);
+    assert_eq!(listing(&tmp), [spill]);
     run_ok("cloudloop-bake", &args);
-    assert_eq!(names(&tmp), Vec::<String>::new());
+    assert_eq!(listing(&tmp), Vec::<String>::new());
 }
 
 /// A tmpfs mounted for the test (root only), unmounted when dropped.
@@ -239,6 +233,6 @@ fn a_full_disk_under_the_spill_cache_is_a_clear_error_and_leaves_nothing() {
     assert!(e.contains("cannot write the spill cache"), "{e}");
     assert!(e.contains("No space left on device"), "{e}");
     assert!(e.contains(&format!("{t}/.c.cloudloop.spill.tmp-")), "{e}");
-    assert_eq!(names(&tmp), Vec::<String>::new());
+    assert_eq!(listing(&tmp), Vec::<String>::new());
     assert!(!Path::new(&out).exists());
 }

@@ -35,16 +35,6 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
 
-/// Names in a folder, sorted.
-fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
-}
-
 /// Run a bake that must fail cleanly; the output folder must be left exactly as it was.
 fn bake_fails(args: &[&str], out_dir: &Path) -> String {
     let before = out_dir.is_dir().then(|| listing(out_dir));

@@ -581,15 +581,6 @@ fn sizes_and_thread_counts_are_checked_before_allocation() {
     run_ok(PLAY, &["stream", p, "--frames", "3", "--threads", "256"]);
 }
 
-fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
-}
-
 /// Send `sig` (a name for kill(1)) to `pid`.
 fn kill(sig: &str, pid: u32) {
     let ok = Command::new("kill")
