@@ -34,6 +34,8 @@ pub use error::{Error, Result};
 pub use inspect::{Inspection, TransitionsExport};
 pub use layout::{ChunkRecord, Codec, Header, SectionEntry};
 pub use meta::*;
-pub use reader::{Chunk, Damage, Decoder, OpenOptions, Package, ReadMode, VerifyReport};
+pub use reader::{
+    Chunk, Damage, Decoder, OpenOptions, Package, ReadMode, VerifyReport, RACY_COARSE, RACY_FINE,
+};
 pub use validate::Limits;
 pub use writer::{encode_chunk, EncodedChunk, PackageWriter};

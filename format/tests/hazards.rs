@@ -78,7 +78,7 @@ fn replaced_by_rename_while_open_keeps_reading_the_old_package() {
 }
 
 #[test]
-fn in_place_rewrite_while_mapped_is_caught_by_chunk_checksums() {
+fn in_place_rewrite_while_mapped_is_caught_by_the_stamp_and_chunk_checksums() {
     use std::io::{Seek, SeekFrom, Write};
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("p.cloudloop");
@@ -87,7 +87,8 @@ fn in_place_rewrite_while_mapped_is_caught_by_chunk_checksums() {
     let read = open(&path, ReadMode::Read);
     let victim = mapped.chunk(2, 1, 1);
     let (at, what) = (victim.record.offset, victim.describe());
-    // Same length, different bytes: not a length change, so check_unchanged cannot see it.
+    // Same length, different bytes, one clock tick later than the bake at least.
+    std::thread::sleep(RACY_FINE);
     let mut f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
     f.seek(SeekFrom::Start(at)).unwrap();
     let stored = mapped.chunk(2, 1, 1).stored.to_vec();
@@ -95,7 +96,15 @@ fn in_place_rewrite_while_mapped_is_caught_by_chunk_checksums() {
         .unwrap();
     f.sync_all().unwrap();
     drop(f);
-    mapped.check_unchanged().unwrap();
+    // Not a length change, but the modification time moved: the one-fstat check says so.
+    let err = mapped.check_unchanged().unwrap_err();
+    assert!(matches!(err, Error::Changed { .. }), "{err}");
+    assert!(
+        err.to_string()
+            .contains("rewritten in place: modification time"),
+        "{err}"
+    );
+    read.check_unchanged().unwrap();
     // The map shows the new bytes; the checksum refuses them and names the chunk.
     let mut dec = Decoder::new().unwrap();
     let mut out = vec![0u8; mapped.chunk(2, 1, 1).record.raw_len as usize];
@@ -105,6 +114,7 @@ fn in_place_rewrite_while_mapped_is_caught_by_chunk_checksums() {
         .unwrap_err();
     assert!(matches!(err, Error::Checksum { .. }), "{err}");
     assert!(err.to_string().contains(&what), "{err}");
+    // verify still runs on a rewritten file (only a length change would fault) and names it.
     let rep = mapped.verify().unwrap();
     assert_eq!(
         rep.damage
@@ -119,6 +129,125 @@ fn in_place_rewrite_while_mapped_is_caught_by_chunk_checksums() {
     assert_eq!(plane, planes[2][0]);
     assert_eq!(read_back(&read).unwrap(), planes);
     assert!(read.verify().unwrap().is_intact());
+}
+
+/// Every chunk of `p`, through `check_chunk`.
+fn check_all(p: &Package) -> Result<()> {
+    for f in 0..p.frames() {
+        for c in 0..2 {
+            for k in 0..p.chunks_per_plane() {
+                p.check_chunk(f, c, k)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Issue 15: a raw chunk's CRC-32 is computed once per open package, once the file's
+/// timestamps are old enough that a further write must change them; before that, every time.
+#[test]
+fn raw_chunk_checks_are_remembered_once_the_file_has_settled() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("p.cloudloop");
+    write_test_package(&path, &spec(5, 3, Codec::Raw)).unwrap();
+    let chunks = (3 * 2 * Package::open(&path).unwrap().chunks_per_plane()) as u64;
+
+    // An mtime in the future (a clock step, or a file from a machine ahead of this one): never
+    // settled while it lasts, so every call hashes and nothing is remembered.
+    let file = std::fs::File::options().write(true).open(&path).unwrap();
+    file.set_modified(std::time::SystemTime::now() + std::time::Duration::from_secs(3600))
+        .unwrap();
+    drop(file);
+    let p = open(&path, ReadMode::Map);
+    check_all(&p).unwrap();
+    check_all(&p).unwrap();
+    assert_eq!(p.chunk_checks_computed(), 2 * chunks);
+    assert!(!p.is_chunk_checked(0, 0, 0));
+
+    // Settled (its ctime, set just now, is RACY_FINE in the past): hashed once, then remembered.
+    std::thread::sleep(RACY_FINE + std::time::Duration::from_millis(20));
+    let file = std::fs::File::options().write(true).open(&path).unwrap();
+    file.set_modified(std::time::SystemTime::now() - std::time::Duration::from_secs(60))
+        .unwrap();
+    drop(file);
+    std::thread::sleep(RACY_FINE + std::time::Duration::from_millis(20));
+    let p = open(&path, ReadMode::Map);
+    check_all(&p).unwrap();
+    assert_eq!(p.chunk_checks_computed(), chunks);
+    assert!(p.is_chunk_checked(2, 1, p.chunks_per_plane() - 1));
+    check_all(&p).unwrap();
+    assert_eq!(
+        p.chunk_checks_computed(),
+        chunks,
+        "second pass hashes nothing"
+    );
+    p.check_unchanged().unwrap();
+
+    // Bytes in memory cannot change: remembered at once.
+    let r = open(&path, ReadMode::Read);
+    check_all(&r).unwrap();
+    check_all(&r).unwrap();
+    assert_eq!(r.chunk_checks_computed(), chunks);
+}
+
+/// A remembered check does not hide a rewrite: the mtime catches it; a writer that sets the
+/// mtime back moves the ctime, which makes the package forget its checks, so the rewritten
+/// chunk fails when next checked; a damaged chunk is never remembered. A status change alone
+/// (here a rename of the open file) is no error.
+#[test]
+fn remembered_checks_do_not_hide_an_in_place_rewrite() {
+    use std::io::{Seek, SeekFrom, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("p.cloudloop");
+    write_test_package(&path, &spec(6, 3, Codec::Raw)).unwrap();
+    std::thread::sleep(RACY_FINE + std::time::Duration::from_millis(20));
+    let p = open(&path, ReadMode::Map);
+    check_all(&p).unwrap();
+    assert!(p.is_chunk_checked(1, 0, 0));
+
+    // Renamed while open: the ctime moves, nothing is wrong, the checks are redone once.
+    let moved = dir.path().join("moved.cloudloop");
+    std::fs::rename(&path, &moved).unwrap();
+    p.check_unchanged().unwrap();
+    assert!(!p.is_chunk_checked(1, 0, 0));
+    std::thread::sleep(RACY_FINE + std::time::Duration::from_millis(20));
+    check_all(&p).unwrap();
+    assert!(p.is_chunk_checked(1, 0, 0));
+    let mtime = std::fs::metadata(&moved).unwrap().modified().unwrap();
+
+    let at = p.chunk(1, 0, 0).record.offset;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&moved)
+        .unwrap();
+    f.seek(SeekFrom::Start(at)).unwrap();
+    f.write_all(&[!p.chunk(1, 0, 0).stored[0]]).unwrap();
+    f.sync_all().unwrap();
+    // With the mtime moved, the next check says so.
+    let err = p.check_unchanged().unwrap_err().to_string();
+    assert!(
+        err.contains("changed on disk") && err.contains("modification time"),
+        "{err}"
+    );
+    assert!(err.contains("p.cloudloop"), "{err}");
+    // Put the modification time back, as a careful tool might: only the ctime moves then.
+    f.set_modified(mtime).unwrap();
+    drop(f);
+    assert_eq!(
+        std::fs::metadata(&moved).unwrap().modified().unwrap(),
+        mtime
+    );
+    p.check_unchanged().unwrap();
+    assert!(
+        !p.is_chunk_checked(1, 0, 0),
+        "the remembered checks are forgotten"
+    );
+    for _ in 0..2 {
+        let err = p.check_chunk(1, 0, 0).unwrap_err();
+        assert!(matches!(err, Error::Checksum { .. }), "{err}");
+        assert!(!p.is_chunk_checked(1, 0, 0));
+    }
+    p.check_chunk(1, 0, 1).unwrap();
 }
 
 #[test]

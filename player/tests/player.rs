@@ -286,6 +286,56 @@ fn a_truncated_file_is_an_error_not_a_crash() {
     );
 }
 
+/// Issue 15: a raw package's chunks are CRC-checked the first time they are shown, not at every
+/// showing; a rewrite in place after that is still an error for the next frame.
+#[test]
+fn raw_chunks_are_checked_once_and_a_later_rewrite_is_still_caught() {
+    use std::io::{Seek, SeekFrom, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("once.cloudloop");
+    common::write(
+        &path,
+        &Opts {
+            codec: Codec::Raw,
+            ..Opts::default()
+        },
+    );
+    std::thread::sleep(cloudloop_format::RACY_FINE + std::time::Duration::from_millis(20));
+    for threads in [1, 2] {
+        let mut p = Player::open_with(&path, options(3, BlendMode::Linear, threads)).unwrap();
+        let chunks = p.package().records().len() as u64;
+        let mut fades = 0;
+        for _ in 0..3000 {
+            fades += p.next_frame().unwrap().spec.is_crossfade() as usize;
+        }
+        assert!(fades > 100, "{fades} crossfades");
+        let computed = p.package().chunk_checks_computed();
+        assert!(
+            computed > 0 && computed <= chunks,
+            "{computed} checksums computed for {chunks} chunks"
+        );
+    }
+    let mut p = Player::open_with(&path, options(3, BlendMode::Linear, 2)).unwrap();
+    for _ in 0..100 {
+        p.next_frame().unwrap();
+    }
+    // Write a chunk's first byte back unchanged: still a write, so the stamp moves.
+    std::thread::sleep(cloudloop_format::RACY_FINE);
+    let at = chunk_offset(&path, 0, 0, 0);
+    let byte = p.package().chunk(0, 0, 0).stored[0];
+    let mut f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+    f.seek(SeekFrom::Start(at)).unwrap();
+    f.write_all(&[byte]).unwrap();
+    drop(f);
+    let msg = p.next_frame().unwrap_err().to_string();
+    assert!(
+        msg.contains("changed on disk")
+            && msg.contains("rewritten in place")
+            && msg.contains(&path.display().to_string()),
+        "{msg}"
+    );
+}
+
 #[test]
 fn unplayable_tables_and_bad_buffers_are_errors() {
     let dir = tempfile::tempdir().unwrap();

@@ -218,3 +218,55 @@ fn stream_survives_replacement_and_reports_truncation() {
         other => panic!("stream ended with {other:?} ({status}): {err}"),
     }
 }
+
+/// Issue 15: the player checks a raw chunk's CRC once, so an in-place rewrite of the same
+/// length after the checks were remembered must still stop the stream with a clean "changed on
+/// disk" error naming the file (the modification time moved), exit 1, never a panic.
+#[test]
+fn stream_reports_an_in_place_rewrite_after_its_checks_were_remembered() {
+    use std::io::{Seek, SeekFrom, Write};
+    let dir = tempdir();
+    let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
+    let at = Package::open(&pkg).unwrap().chunk(3, 1, 0).record.offset;
+    std::thread::sleep(cloudloop_format::RACY_FINE);
+    let mut child = Command::new(bin(PLAY))
+        .args([
+            "stream",
+            pkg.to_str().unwrap(),
+            "--frames",
+            "20000000",
+            "--seed",
+            "4",
+            "--stdout",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    let mut f = std::fs::OpenOptions::new().write(true).open(&pkg).unwrap();
+    f.seek(SeekFrom::Start(at)).unwrap();
+    f.write_all(&[0x5a; 16]).unwrap();
+    drop(f);
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("stream did not notice the rewrite within 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(1), "{status}: {err}");
+    assert!(
+        err.contains("changed on disk")
+            && err.contains("rewritten in place")
+            && err.contains("p.cloudloop")
+            && !err.contains("panicked"),
+        "{err}"
+    );
+}

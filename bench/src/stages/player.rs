@@ -97,15 +97,14 @@ impl Ctx {
                 st_nocrc.cf_n as f64 / st_nocrc.cf_s
             ),
         );
-        let crc_s = st.plain_s / st.plain_n.max(1) as f64
-            - st_nocrc.plain_s / st_nocrc.plain_n.max(1) as f64;
         r.row(
-            "  => CRC-32 of a plain frame's two planes",
+            "  => chunk checksums computed while timed (CRC on)",
             format!(
-                "{} = {:.1} GB/s; the zero-copy frame without it is {:.2}x memcpy",
-                secs(crc_s),
-                plane_bytes as f64 / crc_s / 1e9,
-                st_nocrc.plain_s / st_nocrc.plain_n.max(1) as f64 / mc
+                "{} of {} chunks (each raw chunk is hashed the first time it is shown, then \
+                 remembered: Package::check_chunk); crossfade with / without the check {:.2}x",
+                st.checks,
+                st.chunks,
+                (st.cf_s / st.cf_n.max(1) as f64) / (st_nocrc.cf_s / st_nocrc.cf_n.max(1) as f64)
             ),
         );
         let st = play(&zstd, base, secs_play)?;
@@ -164,6 +163,9 @@ struct PlayStats {
     plain_s: f64,
     cf_n: u64,
     cf_s: f64,
+    /// Chunk checksums computed during the timed frames, and the package's chunk count.
+    checks: u64,
+    chunks: usize,
 }
 
 /// Play `pkg` for about `seconds` (after touching every mapped page and a warm-up), timing every
@@ -188,7 +190,11 @@ fn play(pkg: &Path, opts: PlayerOptions, seconds: f64) -> anyhow::Result<PlaySta
     for _ in 0..2 * p.package().frames() {
         black_box(p.next_frame()?.density.len());
     }
-    let mut st = PlayStats::default();
+    let mut st = PlayStats {
+        chunks: p.package().records().len(),
+        ..PlayStats::default()
+    };
+    let computed = p.package().chunk_checks_computed();
     let start = Instant::now();
     loop {
         let t = Instant::now();
@@ -208,5 +214,6 @@ fn play(pkg: &Path, opts: PlayerOptions, seconds: f64) -> anyhow::Result<PlaySta
             break;
         }
     }
+    st.checks = p.package().chunk_checks_computed() - computed;
     Ok(st)
 }

@@ -15,6 +15,7 @@ mod chunk;
 #[allow(unsafe_code)]
 mod mmap;
 mod parse;
+mod stamp;
 mod verify;
 
 use std::fs::File;
@@ -27,6 +28,8 @@ use crate::validate::{self, Limits};
 
 pub use chunk::{Chunk, Decoder};
 use mmap::{map_file, Storage};
+use stamp::{Checked, Stamp};
+pub use stamp::{RACY_COARSE, RACY_FINE};
 pub use verify::{Damage, VerifyReport};
 
 /// How the reader holds the file's bytes.
@@ -52,6 +55,10 @@ pub struct Package {
     path: PathBuf,
     storage: Storage,
     file: Option<File>,
+    /// The file's length, mtime and ctime at open (mapped packages only).
+    stamp: Option<Stamp>,
+    /// Raw chunks whose checksum [`Package::check_chunk`] has checked.
+    checked: Checked,
     header: Header,
     sections: Vec<SectionEntry>,
     meta: Metadata,
@@ -93,7 +100,7 @@ impl Package {
             }
             _ => Storage::Owned(std::fs::read(&path).map_err(io("cannot read package"))?),
         };
-        let keep = matches!(storage, Storage::Map(_)).then_some(file);
+        let keep = matches!(storage, Storage::Map(_)).then(|| (file, Stamp::of(&md)));
         Package::parse(path, storage, keep, &opts.limits)
     }
 
@@ -250,25 +257,90 @@ impl Package {
         Ok(())
     }
 
-    /// Check that the file still has the length it had at open (one `fstat`). See the safety
-    /// notes on mapping: this is what keeps an in-place truncation from killing the process.
+    /// Check that the file is the one that was opened (one `fstat` of the open descriptor): the
+    /// same length and modification time as at open, else [`Error::Changed`] naming what
+    /// changed. A shorter file would fault when a mapped page past its end is touched; a write
+    /// in place, even of the same length, moves the mtime. A new status-change time alone (a
+    /// rename, `chmod`, a hard link, the path replaced by a new bake — or a writer that set
+    /// the mtime back) is not an error, but makes the package forget the checks
+    /// [`Package::check_chunk`] remembered, so a rewritten chunk fails its checksum when next
+    /// used. The player calls this before each frame, which is what makes the remembered
+    /// checks sound. Always `Ok` for bytes read into memory. See "Faults and hazards" in
+    /// FORMAT.md.
     pub fn check_unchanged(&self) -> Result<()> {
-        if let Some(f) = &self.file {
-            let len = f
-                .metadata()
-                .map_err(|source| Error::Io {
-                    path: self.path.clone(),
-                    action: "cannot stat package",
-                    source,
-                })?
-                .len();
-            if len != self.header.file_len {
-                return Err(Error::Changed {
-                    path: self.path.clone(),
-                    reason: format!("length {} is now {len}", self.header.file_len),
-                });
+        let Some(now) = self.stamp_now()? else {
+            return Ok(());
+        };
+        self.changed(self.stamp.as_ref().and_then(|s| s.content_change(&now)))?;
+        self.checked.status_changed(now.ctime);
+        Ok(())
+    }
+
+    /// [`Package::check_unchanged`] for the length alone: what keeps a truncation from faulting
+    /// ([`Package::verify`], which reports rewritten bytes itself).
+    fn check_length(&self) -> Result<()> {
+        let Some(now) = self.stamp_now()? else {
+            return Ok(());
+        };
+        self.changed(self.stamp.as_ref().and_then(|s| s.length_change(&now)))
+    }
+
+    fn stamp_now(&self) -> Result<Option<Stamp>> {
+        let Some(f) = &self.file else {
+            return Ok(None);
+        };
+        let md = f.metadata().map_err(|source| Error::Io {
+            path: self.path.clone(),
+            action: "cannot stat package",
+            source,
+        })?;
+        Ok(Some(Stamp::of(&md)))
+    }
+
+    fn changed(&self, reason: Option<String>) -> Result<()> {
+        match reason {
+            Some(reason) => Err(Error::Changed {
+                path: self.path.clone(),
+                reason,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Check chunk `k` of `channel` of `frame` against its CRC-32, once per open package: a
+    /// chunk that passed is not hashed again ([`Package::is_chunk_checked`]) while the file is
+    /// unchanged, which the caller confirms with [`Package::check_unchanged`] before using the
+    /// bytes (the player does, before every frame). Checks are remembered only once the file's
+    /// timestamps are old enough that any further write must change them ([`RACY_FINE`],
+    /// [`RACY_COARSE`]); until then every call hashes. A mismatch is [`Error::Checksum`]
+    /// naming the chunk, and is never remembered. Panics on an index out of range, like
+    /// [`Package::chunk`].
+    pub fn check_chunk(&self, frame: usize, channel: usize, k: usize) -> Result<()> {
+        let record = self.record_index(frame, channel, k);
+        if self.checked.is_checked(record) {
+            return Ok(());
+        }
+        let generation = self.checked.generation();
+        match self.chunk(frame, channel, k).check() {
+            Ok(()) => {
+                self.checked.passed(record, generation);
+                Ok(())
+            }
+            Err(e) => {
+                self.checked.failed();
+                Err(e)
             }
         }
-        Ok(())
+    }
+
+    /// Whether [`Package::check_chunk`] has checked this chunk and remembers it.
+    pub fn is_chunk_checked(&self, frame: usize, channel: usize, k: usize) -> bool {
+        self.checked
+            .is_checked(self.record_index(frame, channel, k))
+    }
+
+    /// How many checksums [`Package::check_chunk`] has computed (not counting remembered ones).
+    pub fn chunk_checks_computed(&self) -> u64 {
+        self.checked.computed()
     }
 }

@@ -16,6 +16,7 @@ use crate::meta::{FrameSummary, Metadata, TransitionTable};
 use crate::validate::{self, Limits};
 
 use super::mmap::Storage;
+use super::stamp::{Checked, Stamp};
 use super::Package;
 
 /// The bytes being validated, their name for messages, and the reader's limits.
@@ -29,7 +30,7 @@ impl Package {
     pub(super) fn parse(
         path: PathBuf,
         storage: Storage,
-        file: Option<File>,
+        file: Option<(File, Stamp)>,
         limits: &Limits,
     ) -> Result<Package> {
         let p = Parser {
@@ -45,10 +46,14 @@ impl Package {
         let dist = p.distances(&sections, &meta)?;
         let transitions = p.transitions(&sections, &meta)?;
         let summaries = p.summaries(&sections, &meta)?;
+        let (file, stamp) = file.unzip();
+        let checked = Checked::new(records.len(), stamp.as_ref());
         Ok(Package {
             path,
             storage,
             file,
+            stamp,
+            checked,
             header,
             sections,
             meta,

@@ -34,7 +34,7 @@ impl Package {
     /// Check every checksum and decode every chunk: a single changed byte anywhere in the file is
     /// reported with the section or frame/channel/chunk it falls in.
     pub fn verify(&self) -> Result<VerifyReport> {
-        self.check_unchanged()?;
+        self.check_length()?;
         let b = self.storage.bytes();
         let mut rep = VerifyReport::default();
         let hl = self.header.header_len as u64;

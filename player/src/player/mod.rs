@@ -1,8 +1,10 @@
 //! Frame production: the [`Schedule`] turned into voxel planes.
 //!
 //! * Plain frames of a raw package are borrowed straight from the memory map
-//!   ([`Package::plane_bytes`], zero copy), after one [`Package::check_unchanged`] per frame and,
-//!   with [`PlayerOptions::check_raw_crc`] (default), a CRC-32 check of the plane's chunks.
+//!   ([`Package::plane_bytes`], zero copy), after one [`Package::check_unchanged`] per frame (the
+//!   file's length, mtime and ctime as at open) and, with [`PlayerOptions::check_raw_crc`]
+//!   (default), a CRC-32 check of the plane's chunks the first time they are shown
+//!   ([`Package::check_chunk`] remembers a chunk that passed while the file is unchanged).
 //! * zstd (or mixed) planes are decoded chunk by chunk, in parallel, into reusable buffers with
 //!   one reusable [`Decoder`] per chunk slot; decoding checks each chunk's CRC.
 //! * Crossfades blend the two sources' quantized bytes ([`crate::blend`]): density by eq. 2,
@@ -63,8 +65,10 @@ pub struct PlayerOptions {
     pub blend: BlendMode,
     /// How [`Player::open_with`] opens the package.
     pub read_mode: ReadMode,
-    /// Check the CRC-32 of raw chunks before handing them out zero-copy (default true).
-    /// zstd chunks are always checked: decoding verifies them.
+    /// Check the CRC-32 of raw chunks before handing them out zero-copy (default true): once
+    /// per chunk and open package ([`Package::check_chunk`]; an in-place rewrite changes the
+    /// file's mtime or ctime, which the per-frame [`Package::check_unchanged`] catches). zstd
+    /// chunks are always checked: decoding verifies them.
     pub check_raw_crc: bool,
     /// Worker threads for decoding, checking and blending: 0 = one per available core,
     /// 1 = everything inline on the calling thread.

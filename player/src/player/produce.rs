@@ -211,9 +211,10 @@ impl SourcePlane {
 
     /// The quantized plane of source frame `frame`, channel `channel` (0 density, 1
     /// attenuation; layout as [`crate::FrameView::density`]): zero-copy from the map of a raw
-    /// plane (its chunks' CRC-32 checked first when `check_crc`), or decoded in parallel on the
-    /// global rayon pool into this buffer (decoding checks every chunk). `frame` and `channel`
-    /// must exist in `pkg`; a damaged chunk is an error naming the package.
+    /// plane (with `check_crc`: after [`Package::check_unchanged`], its chunks' CRC-32 checked
+    /// the first time, [`Package::check_chunk`]), or decoded in parallel on the global rayon
+    /// pool into this buffer (decoding checks every chunk). `frame` and `channel` must exist in
+    /// `pkg`; a damaged chunk or a package changed on disk is an error naming the package.
     pub fn read<'a>(
         &'a mut self,
         pkg: &'a Package,
@@ -226,6 +227,9 @@ impl SourcePlane {
             * meta.chunk_slices as usize
             * meta.channels[channel].bytes_per_voxel();
         let f = frame as usize;
+        if check_crc {
+            pkg.check_unchanged()?;
+        }
         if self.load(pkg, f, channel, chunk_bytes, true, check_crc)? {
             if let Some(bytes) = pkg.plane_bytes(f, channel) {
                 return Ok(bytes);
@@ -246,7 +250,7 @@ impl SourcePlane {
         let cpp = pkg.chunks_per_plane();
         if pkg.plane_bytes(f, c).is_some() {
             if crc {
-                let check = |k: usize| pkg.chunk(f, c, k).check();
+                let check = |k: usize| pkg.check_chunk(f, c, k);
                 if par {
                     (0..cpp).into_par_iter().try_for_each(check)?;
                 } else {
