@@ -6,11 +6,12 @@
 //! [`attenuation`] (eq. 3), [`skylight`] (sky visibility, eq. 3 summed over the sky),
 //! [`quantize`], [`extinction`] (`--extinction auto`), and [`pipeline`] which runs them and writes the package.
 //! Simulated test sequences are the `cloudloop-synth` crate's; command-line support is
-//! `cloudloop-cli`'s; [`record`] is the canonical record of the options a package was baked
+//! `cloudloop-cli`'s, the package-shaping flags of both bake binaries are [`args`]; [`record`] is the canonical record of the options a package was baked
 //! with. [`incremental`] runs the bake as a build step (the `--if-changed` up-to-date check) and
 //! [`depfile`] writes the Make-format dependency file of `--depfile`.
 #![forbid(unsafe_code)]
 
+pub mod args;
 pub mod attenuation;
 pub mod depfile;
 pub mod distance;

@@ -2,8 +2,8 @@
 //!
 //! Before any work: every explicit input must be a frame file or a folder (a FIFO or a device
 //! is refused, saying what it is), the output must not be one of the input frames (same device
-//! and inode) and the options are range-checked (`--level` in zstd's range, `--interval` at most
-//! [`MAX_INTERVAL`], `--raw-dims` at least 1 each and only with `.raw` inputs). All text goes
+//! and inode) and the options are range-checked ([`BakeArgs::check`]; `--raw-dims` only with
+//! `.raw` inputs). All text goes
 //! through `cloudloop-cli`'s non-panicking writers.
 #![deny(clippy::print_stdout, clippy::print_stderr)]
 
@@ -12,29 +12,15 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
+use cloudloop_bake::args::BakeArgs;
 use cloudloop_bake::incremental::{BuildStep, Outcome};
-use cloudloop_bake::ingest::{self, RawSpec, RawType};
-use cloudloop_bake::pipeline::{self, BakeOptions, BakeSummary, Observer, Stage};
+use cloudloop_bake::ingest;
+use cloudloop_bake::pipeline::{BakeOptions, BakeSummary, Observer, Stage};
 use cloudloop_bake::staged::Resources;
-use cloudloop_bake::transition::TransitionOptions;
 use cloudloop_cli::paths::{check_input_file, check_outputs, reject_dash};
-use cloudloop_cli::{note, parse_vec3, Usage};
-use cloudloop_format::Codec;
+use cloudloop_cli::{note, Usage};
 use indicatif::{ProgressBar, ProgressStyle};
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum CodecArg {
-    Zstd,
-    Raw,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum RawTypeArg {
-    F32,
-    F16,
-    U8,
-}
 
 fn parse_memory(s: &str) -> Result<u64, String> {
     match ingest::parse_bytes(s) {
@@ -42,14 +28,6 @@ fn parse_memory(s: &str) -> Result<u64, String> {
         _ => Err(format!(
             "{s:?}: a byte count, optionally with K, M, G or T (powers of 1024), e.g. 2G"
         )),
-    }
-}
-
-fn parse_bits(s: &str) -> Result<u8, String> {
-    match s {
-        "8" => Ok(8),
-        "16" => Ok(16),
-        _ => Err(format!("{s:?}: use 8 or 16")),
     }
 }
 
@@ -64,63 +42,9 @@ struct Args {
     /// Output package.
     #[arg(short, long, value_name = "OUT.cloudloop")]
     output: PathBuf,
-    /// OpenVDB grid to read.
-    #[arg(long, default_value = "density")]
-    grid: String,
-    /// Direction toward the sun in grid index space (x,y,z; z up for Blender), any length.
-    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true, default_value = "0.45,-0.3,0.84")]
-    sun: [f32; 3],
-    /// Extinction K per unit density per voxel length (eq. 3), or `auto`: chosen from the data
-    /// so that the 95th percentile of the column optical depth toward the sun is 4 (printed,
-    /// and stored like an explicit K).
-    #[arg(long, value_name = "K|auto", default_value = "auto", value_parser = parse_extinction)]
-    extinction: Extinction,
-    /// Sky directions N of the skylight channel: the sky visibility S = Σ c_k exp(-τ(ω_k)) over
-    /// N directions of the upper hemisphere, one eq. 3 sweep each (N× the sun attenuation's
-    /// cost); 0 bakes no skylight channel. At most 4096.
-    #[arg(long, value_name = "N", default_value_t = pipeline::DEFAULT_SKYLIGHT,
-          value_parser = clap::value_parser!(u32).range(0..=4096))]
-    skylight: u32,
-    /// Leap interval m: a leap may happen every m frames, crossfaded over m frames (eq. 2);
-    /// 1 to 1000000.
-    #[arg(long, default_value_t = pipeline::DEFAULT_INTERVAL)]
-    interval: usize,
-    /// sigma as a multiple of the mean nonzero window cost D' (P ∝ exp(-F/sigma), F = D' plus
-    /// the future cost).
-    #[arg(long)]
-    sigma: Option<f64>,
-    /// Drop transitions less likely than this, then renormalise.
-    #[arg(long)]
-    prune: Option<f64>,
-    /// Future-cost discount alpha (Schödl's Q-learning).
-    #[arg(long)]
-    alpha: Option<f64>,
-    /// Chunk codec.
-    #[arg(long, value_enum, default_value = "zstd")]
-    codec: CodecArg,
-    /// zstd level (zstd's range: negative levels are faster, up to 22).
-    #[arg(long, default_value_t = 3, allow_hyphen_values = true)]
-    level: i32,
-    /// Quantization bits per channel.
-    #[arg(long, default_value_t = 8, value_parser = parse_bits)]
-    bits: u8,
-    /// Quantization bits of the attenuation channel alone (default: --bits). 16 resolves
-    /// L = exp(-τ) up to τ ≈ 11.8 (8 bits: 6.2), which the renderer's multiple-scattering
-    /// octaves need (L^{1/4}); it costs one more byte per voxel.
-    #[arg(long, value_parser = parse_bits)]
-    attenuation_bits: Option<u8>,
-    /// z-slices per chunk (default: about 128 KiB per chunk, at least 8 chunks per frame).
-    #[arg(long)]
-    chunk_slices: Option<usize>,
-    /// Raw grids: dimensions x,y,z (x fastest), each at least 1; only with .raw inputs.
-    #[arg(long, value_parser = parse_vec3::<usize>)]
-    raw_dims: Option<[usize; 3]>,
-    /// Raw grids: voxel type.
-    #[arg(long, value_enum, default_value = "f32")]
-    raw_type: RawTypeArg,
-    /// Clamp negative densities to 0 (with a warning) instead of refusing them.
-    #[arg(long)]
-    clamp: bool,
+    /// The options that decide the package's bytes (shared with `cloudloop-farm plan`).
+    #[command(flatten)]
+    bake: BakeArgs,
     /// Bake in bounded memory: at most BYTES resident (suffix K, M, G or T for powers of
     /// 1024), frames spilled to a temporary cache (next to the output, or in --tmp). Default: in
     /// memory when the sequence fits 3/4 of the available memory, else bounded by that.
@@ -189,19 +113,6 @@ impl Observer for Bars {
     }
 }
 
-/// `--extinction`: `auto` or a number (checked by the pipeline).
-#[derive(Debug, Clone, Copy)]
-struct Extinction(Option<f32>);
-
-fn parse_extinction(s: &str) -> Result<Extinction, String> {
-    if s == "auto" {
-        return Ok(Extinction(None));
-    }
-    s.parse::<f32>()
-        .map(|k| Extinction(Some(k)))
-        .map_err(|e| format!("{s:?}: {e} (a number, or auto)"))
-}
-
 fn summary_text(s: &BakeSummary) -> String {
     use std::fmt::Write;
     let mut t = String::new();
@@ -261,40 +172,9 @@ fn summary_text(s: &BakeSummary) -> String {
     t
 }
 
-/// The largest `--interval`: far beyond any useful value (it needs 2m + 2 frames), small enough
-/// that the frame counts derived from it cannot overflow.
-const MAX_INTERVAL: usize = 1_000_000;
-
 /// The option checks of the module docs that need no file.
 fn check_options(args: &Args) -> anyhow::Result<()> {
-    let levels = zstd::compression_level_range();
-    if !levels.contains(&args.level) {
-        return Err(Usage(format!(
-            "--level {}: zstd levels are {} to {}",
-            args.level,
-            levels.start(),
-            levels.end()
-        ))
-        .into());
-    }
-    if !(1..=MAX_INTERVAL).contains(&args.interval) {
-        return Err(Usage(format!(
-            "--interval {}: must be between 1 and {MAX_INTERVAL}",
-            args.interval
-        ))
-        .into());
-    }
-    // A usable sun (a usage error here; the pipeline normalises it, in f64).
-    pipeline::normalise_sun(args.sun).map_err(|e| Usage(e.to_string()))?;
-    if let Some(d) = args.raw_dims {
-        if d.contains(&0) {
-            return Err(Usage(format!(
-                "--raw-dims {},{},{}: every dimension must be at least 1",
-                d[0], d[1], d[2]
-            ))
-            .into());
-        }
-    }
+    args.bake.check().map_err(Usage)?;
     if let Some(d) = &args.tmp {
         if !d.is_dir() {
             return Err(Usage(format!(
@@ -346,7 +226,7 @@ fn check_paths(args: &Args, inputs: &[PathBuf]) -> anyhow::Result<()> {
         .map(|p| ("input frame", p.as_path()))
         .collect();
     check_outputs(&named, &[("-o", &args.output)])?;
-    if args.raw_dims.is_some()
+    if args.bake.raw_dims.is_some()
         && !inputs
             .iter()
             .any(|p| ingest::InputKind::from_path(p) == Some(ingest::InputKind::Raw))
@@ -366,46 +246,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     check_named_inputs(&args)?;
     let inputs = ingest::expand_inputs(&args.inputs)?;
     check_paths(&args, &inputs)?;
-    let mut t = TransitionOptions {
-        interval: args.interval,
-        ..TransitionOptions::default()
-    };
-    if let Some(s) = args.sigma {
-        t.sigma_factor = s;
-    }
-    if let Some(p) = args.prune {
-        t.prune_threshold = p;
-    }
-    if let Some(a) = args.alpha {
-        t.alpha = a;
-    }
     let opts = BakeOptions {
-        grid: args.grid,
-        raw: args.raw_dims.map(|dims| RawSpec {
-            dims,
-            ty: match args.raw_type {
-                RawTypeArg::F32 => RawType::F32,
-                RawTypeArg::F16 => RawType::F16,
-                RawTypeArg::U8 => RawType::U8,
-            },
-        }),
-        clamp: args.clamp,
-        sun: args.sun,
-        extinction: args.extinction.0,
-        skylight: args.skylight as usize,
-        transition: t,
-        codec: match args.codec {
-            CodecArg::Zstd => Codec::Zstd,
-            CodecArg::Raw => Codec::Raw,
-        },
-        level: args.level,
-        bits: args.bits,
-        attenuation_bits: args.attenuation_bits,
-        chunk_slices: args.chunk_slices,
         resources: Resources {
             memory: args.memory,
             tmp: args.tmp.clone(),
         },
+        ..args.bake.options()
     };
     let obs = Bars {
         enabled: !args.quiet && !args.json && std::io::stderr().is_terminal(),

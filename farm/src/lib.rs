@@ -9,7 +9,6 @@
 
 pub mod artifact;
 pub mod link;
-pub mod options;
 pub mod plan;
 pub mod task;
 

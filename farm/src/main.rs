@@ -38,7 +38,7 @@ enum Verb {
         #[arg(long, value_name = "DIR")]
         work: PathBuf,
         #[command(flatten)]
-        bake: Box<cloudloop_farm::options::BakeArgs>,
+        bake: Box<cloudloop_bake::args::BakeArgs>,
     },
     /// Run one array element: task INDEX of stage S.
     Task {

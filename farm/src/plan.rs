@@ -12,8 +12,8 @@ use cloudloop_bake::pipeline::{check_options, ingest_options, BakeOptions};
 use cloudloop_bake::record::options_record;
 use cloudloop_format::BakeOption;
 
-use crate::options::BakeArgs;
 use crate::FarmError;
+use cloudloop_bake::args::BakeArgs;
 
 /// The plan file's name in the work folder.
 pub const PLAN_FILE: &str = "plan.json";
