@@ -68,6 +68,9 @@ pub struct Config {
     pub farm: (usize, usize, usize),
     /// `--only farm`: the machine limits and the farm section alone.
     pub only_farm: bool,
+    /// `--only distances`: the machine limits, the in-memory workload and the eq. 1 section
+    /// alone (no binaries needed).
+    pub only_distances: bool,
 }
 
 impl Config {
@@ -95,6 +98,7 @@ impl Config {
             only_bounded: false,
             farm: (64, 64, 4),
             only_farm: false,
+            only_distances: false,
         }
     }
     fn full() -> Config {
@@ -121,6 +125,7 @@ impl Config {
             only_bounded: false,
             farm: (128, 128, 8),
             only_farm: false,
+            only_distances: false,
         }
     }
 }
@@ -155,7 +160,7 @@ fn sky_samples() -> Vec<PathBuf> {
 
 const USAGE: &str =
     "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer
-                       | --only bounded | --only cycles | --only farm]
+                       | --only bounded | --only cycles | --only farm | --only distances]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
@@ -165,6 +170,7 @@ const USAGE: &str =
   --only viewer      the GPU viewer (cloudloop-view --headless) against the CPU renderer only
   --only bounded     the machine limits and the bounded-bake (--memory) sections only
   --only farm        the machine limits and the farm-bake (cloudloop-farm) section only
+  --only distances   the machine limits, the workload (in memory) and the eq. 1 section only
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -201,14 +207,15 @@ fn main() -> ExitCode {
         Some("viewer") => cfg.only_viewer = true,
         Some("bounded") => cfg.only_bounded = true,
         Some("farm") => cfg.only_farm = true,
+        Some("distances") => cfg.only_distances = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles and farm\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles, farm and distances\n{USAGE}"
             );
             return ExitCode::from(2);
         }
     }
-    if cfg.only_build_step {
+    if cfg.only_build_step || cfg.only_distances {
         // No other sequences: the workload alone.
         cfg.march_sides = vec![cfg.side];
     }
@@ -249,6 +256,20 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         r.section("render: sun, + sky, + multiple scattering against Blender 3.4 Cycles");
         cycles::compare(&mut r, samples_dir().as_deref(), tmp.path())?;
         r.summary();
+        return r.take_write_error().map_or(Ok(()), Err);
+    }
+    if cfg.only_distances {
+        // The kernels run in this process: no binaries needed.
+        let lim = stages::limits(&mut r, cfg);
+        let bins = stages::Bins {
+            bake: PathBuf::new(),
+            play: PathBuf::new(),
+        };
+        let mut ctx = stages::Ctx::new(cfg, bins, tmp.path().to_path_buf(), lim);
+        ctx.workload(&mut r)?;
+        ctx.distances(&mut r);
+        r.summary();
+        r.row("load average at end (1/5/15 min)", machine::loadavg());
         return r.take_write_error().map_or(Ok(()), Err);
     }
     let bins = stages::Bins {
