@@ -2,16 +2,17 @@
 //!
 //! [`distance_matrix`] is the production kernel: it computes the differences directly (no Gram
 //! form `|V_i|² + |V_j|² - 2 V_i·V_j`, which cancels catastrophically for near-identical frames),
-//! register/L1-blocked over 4×2 frame pairs and 32 f32 voxel lanes, cache-blocked over voxels,
-//! and parallel with rayon over (frame tile pair, voxel segment) tasks.
+//! register/L1-blocked over 4×2 frame pairs and 32 f32 voxel lanes, cache-blocked over voxels
+//! (tiles of 64 frames, blocks of 1024 voxels), and parallel with rayon over (frame tile pair,
+//! voxel segment) tasks.
 //!
 //! Precision: all terms are non-negative, so relative errors do not grow by cancellation; what
 //! matters is how many f32 roundings a term passes through. A difference of two f32 is exact when
 //! the values are close (Sterbenz) and otherwise rounded once; squaring rounds once; each lane sums
 //! 4 squares pairwise (2 roundings) and adds that to its f32 accumulator at most 4 times (3
-//! roundings, the first add is to 0) before the lane is flushed into f64. Hence every D_ij has
-//! relative error ≤ 7·2⁻²⁴ ≈ 4.2e-7 (to first order) against exact arithmetic; the f64
-//! accumulation adds nothing visible. Identical frames give exactly 0. [`distance_matrix_naive`]
+//! roundings, the first add is to 0) before the lane is flushed (converted exactly) into f64
+//! lanes. Hence every D_ij has relative error ≤ 7·2⁻²⁴ ≈ 4.2e-7 (to first order) against exact
+//! arithmetic; the f64 accumulation adds nothing visible. Identical frames give exactly 0. [`distance_matrix_naive`]
 //! is the plain f64 reference.
 //!
 //! Range: the f32 lanes hold sums of up to `TERMS·FLUSH` squared differences, which overflow
@@ -33,18 +34,25 @@ const TERMS: usize = 4;
 const SUB: usize = LANES * TERMS;
 /// Sub-blocks accumulated in f32 before the lanes are flushed into f64 (bounds the f32 error).
 const FLUSH: usize = 4;
+/// f64 lanes per pair that the f32 lanes are folded into at each flush (one AVX-512 register),
+/// summed over a task's blocks and reduced in lane order at its end.
+const F64_LANES: usize = 8;
 /// Micro-tile: MR rows (frames i) × NR columns (frames j) of pairs held in registers.
 const MR: usize = 4;
 const NR: usize = 2;
-/// Frames per side of a macro tile (a tile pair's voxel block must stay in L2).
-const TILE: usize = 32;
-/// Voxels per cache block: 2·TILE frames × BLOCK voxels × 4 bytes = 256 KiB.
+/// Frames per side of a macro tile (a tile pair's voxel block must stay in L2). Each block of a
+/// frame is read from memory once per tile pair it is in, so D of n frames reads about
+/// n/TILE + 1 times the input: 64 lets a 64-frame sequence be read once.
+const TILE: usize = 64;
+/// Voxels per cache block: TILE frames (diagonal tile pair) or 2·TILE (off-diagonal) × BLOCK
+/// voxels × 4 bytes = 256 or 512 KiB, streamed from memory once and re-read from L2 by each
+/// micro-tile.
 const BLOCK: usize = 1024;
 /// Aim for at least this many parallel tasks (independent of the actual thread count, so the
 /// floating-point summation order, and hence the result, is reproducible).
 const TARGET_TASKS: usize = 128;
-/// Largest value magnitude the f32 kernel takes: `(2·F32_KERNEL_MAX)²·TERMS·FLUSH` stays far
-/// below f32::MAX (3.4e38). Larger values go to [`distance_matrix_wide`].
+/// Largest value magnitude the f32 kernel takes: `(2·F32_KERNEL_MAX)²·TERMS·FLUSH` = 6.4e37
+/// stays below f32::MAX (3.4e38). Larger values go to [`distance_matrix_wide`].
 pub const F32_KERNEL_MAX: f32 = 1e18;
 /// Do not split a tile pair's voxels into segments shorter than this.
 const MIN_SEGMENT: usize = 16 * BLOCK;
@@ -373,7 +381,9 @@ fn tile_partial(
     let n = frames.len();
     let rows: Vec<usize> = (bi * TILE..((bi + 1) * TILE).min(n)).collect();
     let cols: Vec<usize> = (bj * TILE..((bj + 1) * TILE).min(n)).collect();
-    let mut out = vec![0.0f64; TILE * TILE];
+    // Per pair, F64_LANES f64 lanes summed over the blocks (pair p's lanes at p·F64_LANES..);
+    // reduced to one value per pair below, in lane order.
+    let mut wide = vec![0.0f64; TILE * TILE * F64_LANES];
     let diagonal = bi == bj;
 
     let mut start = range.start;
@@ -391,16 +401,27 @@ fn tile_partial(
                 let cj: [usize; NR] = std::array::from_fn(|k| cols[(jp + k).min(cols.len() - 1)]);
                 let b: [&[f32]; NR] = std::array::from_fn(|k| &frames[cj[k]][start..end]);
                 let sums = micro_kernel(a, b);
-                for (ki, &iv) in ri.iter().enumerate() {
-                    for (kj, &jv) in cj.iter().enumerate() {
-                        if iq + ki < rows.len() && jp + kj < cols.len() && iv < jv {
-                            out[(iq + ki) * TILE + jp + kj] += sums[ki * NR + kj];
-                        }
+                // Every slot of the micro-tile, padded ones included (finite, dropped below).
+                for (ki, row) in sums.chunks_exact(NR).enumerate() {
+                    let at = ((iq + ki) * TILE + jp) * F64_LANES;
+                    let dst = &mut wide[at..at + NR * F64_LANES];
+                    for (d, &v) in dst.iter_mut().zip(row.as_flattened()) {
+                        *d += v;
                     }
                 }
             }
         }
         start = end;
+    }
+
+    let mut out = vec![0.0f64; TILE * TILE];
+    for (ti, &i) in rows.iter().enumerate() {
+        for (tj, &j) in cols.iter().enumerate() {
+            if i < j {
+                let p = ti * TILE + tj;
+                out[p] = wide[p * F64_LANES..(p + 1) * F64_LANES].iter().sum();
+            }
+        }
     }
 
     if !tail.is_empty() {
@@ -437,20 +458,22 @@ fn sq(x: f32, y: f32) -> f32 {
 }
 
 /// Register/L1-blocked kernel: `Σ_p (a_i(p) - b_j(p))²` for the MR×NR = 4×2 pairs over slices
-/// whose common length is a multiple of SUB.
+/// whose common length is a multiple of SUB and at most BLOCK, as F64_LANES f64 lanes per pair.
 ///
 /// Each sub-block of SUB voxels is viewed as TERMS rows of LANES voxels; lane `v` of a pair adds the
 /// pairwise sum of its TERMS squared differences. The lane loop is a plain element-wise loop over
-/// fixed-size arrays, which LLVM vectorises (4 or 8 f32 per instruction), and the six input rows
-/// are loaded once for all eight pairs. After FLUSH sub-blocks the f32 lanes are added to f64
-/// lanes, so no f32 lane ever sums more than TERMS·FLUSH terms. Inlined into [`TilePartial`], so
-/// each ISA vectorises it with its own register width (SSE2: 8 registers of 4 lanes per pair,
-/// AVX2: 4 of 8, AVX-512: 2 of 16) over the same 32 lanes.
+/// fixed-size arrays, which LLVM vectorises (4, 8 or 16 f32 per instruction), and the six input
+/// rows are loaded once for all eight pairs. After FLUSH sub-blocks the f32 lanes are converted to
+/// f64 and folded into F64_LANES f64 lanes (lane `l` adds f32 lanes `l, l + 8, l + 16, l + 24`
+/// pairwise), so no f32 lane ever sums more than TERMS·FLUSH terms. Everything is element-wise
+/// over fixed arrays, inlined into [`TilePartial`], so each ISA vectorises it with its own register
+/// width (SSE2: 8 registers of 4 lanes per pair, AVX2: 4 of 8, AVX-512: 2 of 16) over the same
+/// lanes, in the same order.
 #[inline(always)]
-fn micro_kernel(a: [&[f32]; MR], b: [&[f32]; NR]) -> [f64; MR * NR] {
+fn micro_kernel(a: [&[f32]; MR], b: [&[f32]; NR]) -> [[f64; F64_LANES]; MR * NR] {
     let len = a[0].len();
-    debug_assert!(len.is_multiple_of(SUB));
-    let mut acc64 = [[0.0f64; LANES]; MR * NR];
+    debug_assert!(len.is_multiple_of(SUB) && len <= BLOCK);
+    let mut acc64 = [[0.0f64; F64_LANES]; MR * NR];
     let mut acc = [[0.0f32; LANES]; MR * NR];
     let mut pending = 0;
     let mut s = 0;
@@ -477,17 +500,31 @@ fn micro_kernel(a: [&[f32]; MR], b: [&[f32]; NR]) -> [f64; MR * NR] {
         s += SUB;
         pending += 1;
         if pending == FLUSH || s >= len {
-            // One flat loop over all pairs' lanes (nested loops got the pair loop vectorised
-            // with gathers and scatters on AVX-512); the same operations either way.
-            let flat64 = acc64.as_flattened_mut();
-            for (x, y) in flat64.iter_mut().zip(acc.as_flattened_mut()) {
-                *x += f64::from(*y);
-                *y = 0.0;
+            for (w, c) in acc64.iter_mut().zip(acc.iter_mut()) {
+                flush(w, c);
             }
             pending = 0;
         }
     }
-    acc64.map(|lanes| lanes.iter().sum())
+    acc64
+}
+
+/// Adds the f32 lanes `c` to the f64 lanes `w` (lane `l` gets `(c[l] + c[l+8]) + (c[l+16] +
+/// c[l+24])`, in f64) and zeroes `c`. Element-wise over fixed arrays: the same operations on every
+/// ISA.
+#[inline(always)]
+fn flush(w: &mut [f64; F64_LANES], c: &mut [f32; LANES]) {
+    const { assert!(LANES == 4 * F64_LANES) };
+    let q: [[f32; F64_LANES]; 4] = std::array::from_fn(|k| {
+        c[k * F64_LANES..(k + 1) * F64_LANES]
+            .try_into()
+            .expect("LANES = 4 F64_LANES")
+    });
+    for l in 0..F64_LANES {
+        w[l] +=
+            (f64::from(q[0][l]) + f64::from(q[1][l])) + (f64::from(q[2][l]) + f64::from(q[3][l]));
+    }
+    *c = [0.0; LANES];
 }
 
 #[cfg(test)]
@@ -587,6 +624,7 @@ mod tests {
             (6, 63),
             (40, 2500),
             (33, 40_000),
+            (70, 3000),
         ]
         .iter()
         .enumerate()
@@ -672,7 +710,7 @@ mod tests {
     #[test]
     fn every_isa_gives_the_same_bits() {
         // Voxel count with a scalar tail, n spanning two tiles (diagonal and off-diagonal).
-        let frames = random_frames(37, 3 * SUB * FLUSH + 77, 3);
+        let frames = random_frames(TILE + 5, 3 * SUB * FLUSH + 77, 3);
         let r = refs(&frames);
         let bits = |isa| {
             cloudloop_isa::with_isa(isa, || distance_matrix(&r))
@@ -748,13 +786,14 @@ mod tests {
 
     #[test]
     fn blocks_have_the_bytes_of_the_whole_matrix() {
-        // 70 frames: 3 tiles, partial tiles; 40000 voxels: several segments and a scalar tail.
-        for (n, voxels) in [(70, 40_000), (9, 1000), (33, 128)] {
+        // 70 frames: 2 tiles, a partial one; 40000 voxels: several segments and a scalar tail;
+        // 140 frames: 3 tiles.
+        for (n, voxels) in [(70, 40_000), (140, 3000), (9, 1000), (33, 128)] {
             let frames = random_frames(n, voxels, 7);
             let r = refs(&frames);
             let whole = distance_matrix(&r);
             let plan = DistancePlan::new(n, voxels, true);
-            for b in [1, 5, 20, 32, 33, n] {
+            for b in [1, 5, 20, 32, 33, TILE, TILE + 1, n] {
                 let d = blocked(&r, b, &plan);
                 assert!(
                     d.iter()
