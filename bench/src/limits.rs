@@ -46,9 +46,12 @@ pub fn best_of_pair(reps: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> (f
 // Arithmetic peak.
 
 /// Independent accumulator chains per kernel: enough to cover latency × pipes on current x86
-/// (FMA latency 4-5 × 2 pipes; mul+add latency 6-8 with 2 mul + 2 add pipes on Zen), and few
-/// enough to stay in registers (12 of the 16 xmm/ymm registers of SSE/AVX).
-const CHAINS: usize = 12;
+/// (FMA latency 4-5 × 2 pipes; mul+add latency 3 + 3 = 6 with 2 mul + 2 add pipes on Zen, so
+/// 12 chains exactly fill them and any hiccup shows: on a Zen 4, 12 chains gave the SSE2
+/// mul+add kernel 36 GFLOP/s and 14 gave it 43.8, the 16 flops/cycle peak), and few enough to
+/// stay in registers (14 accumulators + the 2 operands fill the 16 xmm/ymm registers of
+/// SSE/AVX).
+const CHAINS: usize = 14;
 
 /// The arithmetic peak kernel of one ISA ([`cloudloop_isa::Isa`]): CHAINS independent vectors
 /// of `lanes` f32, each updated `c = c·m + a` per iteration (one FMA where the ISA has FMA, else

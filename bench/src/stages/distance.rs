@@ -135,8 +135,10 @@ impl Ctx {
         }
         r.note(
             "  ceiling: eq. 1 is sub + mul + add per pair-voxel, 3 flops in 3 vector ops, and no FMA\n  \
-             (bit-identity on every ISA); the FMA peak does 2 flops per op, so on 2 FMA pipes (Intel) at\n  \
-             most 50% of it is reachable, on 2 add + 2 mul pipes (AMD Zen) 75% of the mul+add peak",
+             (bit-identity on every ISA); the FMA peak does 2 flops per op, so on 2 FMA pipes that also\n  \
+             add and multiply (Intel) at most 50% of it is reachable; on Zen's 2 FMA/mul + 2 add pipes\n  \
+             sub and add share the add pipes: 75% of the FMA peak for avx2/avx512 (Zen 4 splits zmm\n  \
+             ops into two 256-bit halves: the same flops per cycle), 37.5% for sse2 (4 lanes)",
         );
     }
 }

@@ -75,7 +75,7 @@ pub fn limits(r: &mut Report, cfg: &Config) -> Limits {
         cloudloop_isa::active().to_string(),
     );
     r.note(
-        "  (12 independent register-resident chains c = c*m + a per thread; 2 flops per mul+add or FMA)",
+        "  (14 independent register-resident chains c = c*m + a per thread; 2 flops per mul+add or FMA)",
     );
     let bw = limits::measure_bandwidth(cfg.bandwidth_bytes);
     r.row(
