@@ -71,6 +71,8 @@ pub struct Config {
     /// `--only distances`: the machine limits, the in-memory workload and the eq. 1 section
     /// alone (no binaries needed).
     pub only_distances: bool,
+    /// `--only player`: the machine limits, the workload, its two bakes and the player section.
+    pub only_player: bool,
 }
 
 impl Config {
@@ -99,6 +101,7 @@ impl Config {
             farm: (64, 64, 4),
             only_farm: false,
             only_distances: false,
+            only_player: false,
         }
     }
     fn full() -> Config {
@@ -126,6 +129,7 @@ impl Config {
             farm: (128, 128, 8),
             only_farm: false,
             only_distances: false,
+            only_player: false,
         }
     }
 }
@@ -160,7 +164,8 @@ fn sky_samples() -> Vec<PathBuf> {
 
 const USAGE: &str =
     "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer
-                       | --only bounded | --only cycles | --only farm | --only distances]
+                       | --only bounded | --only cycles | --only farm | --only distances
+                       | --only player]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
@@ -171,6 +176,7 @@ const USAGE: &str =
   --only bounded     the machine limits and the bounded-bake (--memory) sections only
   --only farm        the machine limits and the farm-bake (cloudloop-farm) section only
   --only distances   the machine limits, the workload (in memory) and the eq. 1 section only
+  --only player      the machine limits, the workload's raw and zstd bakes and the player section
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -208,14 +214,15 @@ fn main() -> ExitCode {
         Some("bounded") => cfg.only_bounded = true,
         Some("farm") => cfg.only_farm = true,
         Some("distances") => cfg.only_distances = true,
+        Some("player") => cfg.only_player = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles, farm and distances\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles, farm, distances and player\n{USAGE}"
             );
             return ExitCode::from(2);
         }
     }
-    if cfg.only_build_step || cfg.only_distances {
+    if cfg.only_build_step || cfg.only_distances || cfg.only_player {
         // No other sequences: the workload alone.
         cfg.march_sides = vec![cfg.side];
     }
@@ -307,6 +314,14 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         return Ok(());
     }
     ctx.workload(&mut r)?;
+    if cfg.only_player {
+        ctx.write_workload(&mut r)?;
+        ctx.bake(&mut r)?;
+        ctx.player(&mut r)?;
+        r.summary();
+        r.row("load average at end (1/5/15 min)", machine::loadavg());
+        return r.take_write_error().map_or(Ok(()), Err);
+    }
     if cfg.only_build_step {
         ctx.write_workload(&mut r)?;
         ctx.build_step(&mut r)?;
