@@ -68,6 +68,8 @@ pub struct Config {
     pub farm: (usize, usize, usize),
     /// `--only farm`: the machine limits and the farm section alone.
     pub only_farm: bool,
+    /// `--only attenuation`: the machine limits and the attenuation section alone.
+    pub only_attenuation: bool,
 }
 
 impl Config {
@@ -95,6 +97,7 @@ impl Config {
             only_bounded: false,
             farm: (64, 64, 4),
             only_farm: false,
+            only_attenuation: false,
         }
     }
     fn full() -> Config {
@@ -121,6 +124,7 @@ impl Config {
             only_bounded: false,
             farm: (128, 128, 8),
             only_farm: false,
+            only_attenuation: false,
         }
     }
 }
@@ -155,7 +159,7 @@ fn sky_samples() -> Vec<PathBuf> {
 
 const USAGE: &str =
     "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer
-                       | --only bounded | --only cycles | --only farm]
+                       | --only bounded | --only cycles | --only farm | --only attenuation]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
@@ -165,6 +169,8 @@ const USAGE: &str =
   --only viewer      the GPU viewer (cloudloop-view --headless) against the CPU renderer only
   --only bounded     the machine limits and the bounded-bake (--memory) sections only
   --only farm        the machine limits and the farm-bake (cloudloop-farm) section only
+  --only attenuation the machine limits and the attenuation (eq. 3) section only (the same
+                     frame as the full run's: frame 5 of the synthetic sequence)
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -201,9 +207,10 @@ fn main() -> ExitCode {
         Some("viewer") => cfg.only_viewer = true,
         Some("bounded") => cfg.only_bounded = true,
         Some("farm") => cfg.only_farm = true,
+        Some("attenuation") => cfg.only_attenuation = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles and farm\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles, farm and attenuation\n{USAGE}"
             );
             return ExitCode::from(2);
         }
@@ -279,6 +286,11 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         ctx.farm(&mut r)?;
         r.summary();
         return Ok(());
+    }
+    if cfg.only_attenuation {
+        ctx.attenuation(&mut r);
+        r.summary();
+        return r.take_write_error().map_or(Ok(()), Err);
     }
     if cfg.only_bounded {
         ctx.bounded(&mut r)?;
