@@ -26,12 +26,13 @@
 
 use rayon::prelude::*;
 
+mod band;
 mod exp;
 mod reference;
 mod sweep;
 
 pub use reference::optical_depth_raymarch;
-pub use sweep::{optical_depth, REFINE};
+pub use sweep::{optical_depth, optical_depth_refined, REFINE};
 
 /// Eq. 3: sun attenuation `L = exp(-τ)` at every voxel centre ([`optical_depth`] followed by the
 /// exponential, in place and in parallel; a vectorisable `exp`, relative error < 5e-7, exactly 1
@@ -453,6 +454,7 @@ mod tests {
         // Degenerate extents (1 voxel along some axes) against the ray march.
         for (dims, sun) in [
             ([1usize, 3, 7], [0.3f32, -0.5, 0.81]),
+            ([1, 3, 7], [-0.9, 0.3, 0.2]),
             ([5, 1, 1], [-0.9, 0.3, 0.2]),
             ([4, 6, 1], [0.2, 0.9, -0.35]),
             ([2, 2, 2], [1.0, 1.0, 1.0]),
@@ -460,7 +462,8 @@ mod tests {
             let d = field(dims, |x, y, z| 1.0 + 0.1 * (x + 2.0 * y + 3.0 * z));
             let c = compare(&d, dims, sun, 0.7);
             // Grids one voxel thick are the thinnest features possible (see
-            // `thin_filament_is_the_known_limit`); about 0.04 at worst here.
+            // `thin_filament_is_the_known_limit`); about 0.04 at worst here. (An x-dominant
+            // sun on nx = 1 left τ unwritten before the band sweep.)
             assert!(c.max_dl <= 0.05, "{dims:?} {sun:?}: max |ΔL| {}", c.max_dl);
             assert!(c.min_l_ref < 0.8, "{dims:?}: trivial");
         }

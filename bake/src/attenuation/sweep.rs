@@ -1,7 +1,5 @@
 //! Eq. 3, production kernel: the O(N) slice sweep of [`optical_depth`].
 
-use rayon::prelude::*;
-
 use super::{check_arrays, unit_sun};
 
 /// Eq. 3, production kernel: optical depth `τ(p) = K ∫_0^∞ ρ(p + t s) dt` at every voxel centre,
@@ -28,9 +26,13 @@ use super::{check_arrays, unit_sun};
 /// shadow edge). Before the first slice lies a ghost slice where `ρ` is exactly 0 and nothing
 /// beyond; rays crossing the lateral faces see the zero samples outside, like the reference.
 ///
-/// Per slice: gather it into a zero-padded buffer, advance the rays, interpolate — each parallel
-/// over rows; the buffers are a few slices in size (the ray lattice at most ~4 slices for a
-/// diagonal sun), nothing is allocated per voxel. Cost ≈ 3·REFINE² bilinear samples per voxel.
+/// Parallel over bands of voxel rows (one per rayon thread, module `band`), each sweeping all
+/// slices on its own with no synchronisation between slices: per slice it gathers the rows it
+/// samples into a zero-padded buffer, advances its rays and interpolates each voxel row right
+/// after its four ray rows (from a ring buffer in L1). The rays drifting across a band boundary
+/// are advanced by both bands; the result does not depend on the split (tested). The buffers
+/// are a few slices in size per band (the ray lattice at most ~4 slices for a diagonal sun),
+/// nothing is allocated per voxel. Cost ≈ 3·REFINE² bilinear samples per voxel.
 ///
 /// Accuracy against the fine ray march ([`optical_depth_raymarch`], max |ΔL| in the tests): for
 /// axis-aligned and exactly diagonal suns the rays pass through the voxel centres and the result
@@ -45,6 +47,19 @@ pub fn optical_depth(
     extinction: f32,
     tau: &mut [f32],
 ) {
+    optical_depth_refined(density, dims, sun, extinction, [REFINE; 2], tau)
+}
+
+/// [`optical_depth`] with `refine = [R_u, R_v]` rays per voxel length along the slice's two axes
+/// (each 1..=[`REFINE`]).
+pub fn optical_depth_refined(
+    density: &[f32],
+    dims: [usize; 3],
+    sun: [f32; 3],
+    extinction: f32,
+    refine: [usize; 2],
+    tau: &mut [f32],
+) {
     let n = check_arrays("optical_depth", density, dims, tau);
     assert!(
         extinction.is_finite(),
@@ -54,156 +69,8 @@ pub fn optical_depth(
     if n == 0 {
         return;
     }
-    let geo = Sweep::new(dims, s, extinction);
-    let (lu, lv) = (&geo.lattice_u, &geo.lattice_v);
-    let (n_u, n_v) = (lu.n, lv.n);
-    let [nx, ny, _] = dims;
-    // Slices whose rows are strided in memory (dominant axis x) are gathered and scattered in
-    // blocks of consecutive slices, so every cache line of density and tau is touched once.
-    let block = if geo.stride_u == 1 {
-        1
-    } else {
-        X_BLOCK.min(geo.n_a)
-    };
-    // Zero-padded copies of `block` slices, layout [padded row][slice in block][padded column].
-    let pw = n_u + 2 * PAD;
-    let mut src = vec![0.0f32; (n_v + 2 * PAD) * block * pw];
-    let mut out_block = vec![0.0f32; if block > 1 { n_v * block * n_u } else { 0 }];
-    // Ray state G = τ_ray(k) + K·ℓ/6·ρ(k) + K·ℓ/3·ρ_k(k+½) (the slice-k terms of the next Simpson
-    // step), one lattice row per ray row, phase-major within a row (see Lattice).
-    let g_row = lu.row_len();
-    let mut g = vec![0.0f32; lv.width * g_row];
-    // The window rays' τ at the current slice, rows [phase][Q].
-    let (nq, wh) = (n_u + 3, lv.window_len());
-    let mut window = vec![0.0f32; wh * REFINE * nq];
-    let rows_per_task = (2048 / pw).max(1);
-    let (mid, end) = (geo.simpson_mid, geo.simpson_end);
-    let slice_of = |k: usize| if geo.sun_positive { geo.n_a - 1 - k } else { k };
-
-    for k in 0..geo.n_a {
-        let b = k % block;
-        let c = slice_of(k);
-        if b == 0 {
-            let count = block.min(geo.n_a - k);
-            let first = [slice_of(k), slice_of(k + count - 1)]
-                .into_iter()
-                .min()
-                .unwrap_or(0);
-            src[PAD * block * pw..(PAD + n_v) * block * pw]
-                .par_chunks_mut(block * pw)
-                .enumerate()
-                .with_min_len(rows_per_task)
-                .for_each(|(v, rows)| {
-                    if block == 1 {
-                        let from = c * geo.stride_a + v * geo.stride_v;
-                        rows[PAD..PAD + n_u].copy_from_slice(&density[from..from + n_u]);
-                    } else {
-                        // Dominant x: u = y, v = z; slices first..first+count are contiguous in x.
-                        for u in 0..n_u {
-                            let line = &density[nx * (u + ny * v) + first..][..count];
-                            for (i, &d) in line.iter().enumerate() {
-                                let bi = slice_of(k).abs_diff(first + i);
-                                rows[bi * pw + PAD + u] = d;
-                            }
-                        }
-                    }
-                });
-        }
-
-        // Advance the window's rays through this slice.
-        let (tu, tv) = (lu.taps(k), lv.taps(k));
-        let (su, sv) = (lu.window_start(k), lv.window_start(k));
-        let src = &src[..];
-        let slice_row = |r: usize| &src[(r * block + b) * pw..][..pw];
-        g[sv * g_row..(sv + wh) * g_row]
-            .par_chunks_mut(g_row)
-            .zip(window.par_chunks_mut(REFINE * nq))
-            .enumerate()
-            .with_min_len(rows_per_task)
-            .for_each_init(
-                || vec![0.0f32; 3 * pw],
-                |blend, (j, (g, t))| {
-                    // Window row j = Q·R + p: per sample kind, its two slice rows.
-                    let (q, p) = (j / REFINE, j % REFINE);
-                    let rows = std::array::from_fn(|kind| {
-                        let (r, fr) = tv[kind][p];
-                        (slice_row(q + r), slice_row(q + r + 1), fr)
-                    });
-                    cloudloop_isa::dispatch(AdvanceRow {
-                        g,
-                        t,
-                        blend,
-                        rows,
-                        pw,
-                        nq,
-                        wq: lu.phase_len(),
-                        su,
-                        cols: &tu,
-                        mid,
-                        end,
-                    });
-                },
-            );
-
-        // Voxel centres from the 4×4 surrounding rays.
-        let window = &window[..];
-        let (cu, cv) = (catmull_rom(1.0 - lu.frac(k)), catmull_rom(1.0 - lv.frac(k)));
-        let interp = |scratch: &mut Vec<f32>, v: usize, out: &mut [f32]| {
-            let m = REFINE * (v + 2);
-            let rows: [&[f32]; 4] =
-                std::array::from_fn(|i| &window[(m + i - 2) * REFINE * nq..][..REFINE * nq]);
-            cloudloop_isa::dispatch(InterpolateRow {
-                rows,
-                cu,
-                cv,
-                scratch,
-                nq,
-                out,
-            });
-        };
-        let init = || vec![0.0f32; 3 * REFINE * nq];
-        match geo.a {
-            // Slice = one z-plane; row v = y is contiguous in tau.
-            2 => tau[c * nx * ny..(c + 1) * nx * ny]
-                .par_chunks_mut(nx)
-                .enumerate()
-                .with_min_len(rows_per_task)
-                .for_each_init(init, |s, (v, out)| interp(s, v, out)),
-            // Slice = the rows y = c of all z-planes; row v = z is contiguous.
-            1 => tau
-                .par_chunks_mut(nx * ny)
-                .enumerate()
-                .with_min_len(rows_per_task)
-                .for_each_init(init, |s, (v, plane)| {
-                    interp(s, v, &mut plane[c * nx..][..nx])
-                }),
-            // Slice = the columns x = c of all z-planes: into the block, scattered below.
-            _ => out_block
-                .par_chunks_mut(block * n_u)
-                .enumerate()
-                .with_min_len(rows_per_task)
-                .for_each_init(init, |s, (v, rows)| {
-                    interp(s, v, &mut rows[b * n_u..][..n_u])
-                }),
-        }
-        if block > 1 && (b + 1 == block || k + 1 == geo.n_a) {
-            let count = b + 1;
-            let k0 = k - b;
-            let first = [slice_of(k0), slice_of(k)].into_iter().min().unwrap_or(0);
-            let out_block = &out_block[..];
-            tau.par_chunks_mut(nx * ny)
-                .enumerate()
-                .for_each(|(v, plane)| {
-                    for u in 0..n_u {
-                        let line = &mut plane[nx * u + first..][..count];
-                        for (i, t) in line.iter_mut().enumerate() {
-                            let bi = slice_of(k0).abs_diff(first + i);
-                            *t = out_block[(v * block + bi) * n_u + u];
-                        }
-                    }
-                });
-        }
-    }
+    let geo = Sweep::new(dims, s, extinction, refine);
+    super::band::sweep(density, dims, &geo, tau);
 }
 
 /// Ray lattice refinement of [`optical_depth`]: rays per voxel length along each in-slice axis.
@@ -214,12 +81,13 @@ pub fn optical_depth(
 /// 4× the cost of 2.
 pub const REFINE: usize = 4;
 /// Zero border of the padded slice buffer (taps reach up to 3 voxels beyond the grid).
-const PAD: usize = 3;
+pub(super) const PAD: usize = 3;
 /// Slices gathered and scattered together when the dominant axis is x (strided slices).
-const X_BLOCK: usize = 16;
+pub(super) const X_BLOCK: usize = 16;
 
-/// Tap table of one sample kind for the R phases: (padded cell offset, fraction).
-type Taps = [(usize, f32); REFINE];
+/// Tap table of one sample kind for the R phases (the first R of [`REFINE`]): (padded cell
+/// offset, fraction).
+pub(super) type Taps = [(usize, f32); REFINE];
 
 /// The ray lattice along one in-slice axis (u or v) of a sweep, in fine units (1/R voxel).
 ///
@@ -230,39 +98,43 @@ type Taps = [(usize, f32); REFINE];
 /// (-1, n). Voxel centre x lies between window rays `R(x + 2) - 1` and `R(x + 2)` with weights
 /// `f_k` and `1 - f_k`. Rays are stored by label; the window of slice k starts at `i_max - i_k`.
 #[derive(Debug, Clone, Copy)]
-struct Lattice {
-    n: usize,
-    d: f64,
-    i_max: isize,
+pub(super) struct Lattice {
+    pub(super) n: usize,
+    /// Rays per voxel length R (1..=[`REFINE`]).
+    pub(super) r: usize,
+    pub(super) d: f64,
+    pub(super) i_max: isize,
     /// Rays stored (all windows of the sweep).
-    width: usize,
+    pub(super) width: usize,
 }
 
 impl Lattice {
-    fn new(n: usize, off: f64, slices: usize) -> Lattice {
-        let d = off * REFINE as f64;
+    fn new(n: usize, off: f64, slices: usize, r: usize) -> Lattice {
+        assert!((1..=REFINE).contains(&r), "refinement {r}");
+        let d = off * r as f64;
         let i = |k: usize| (-(k as f64) * d).floor() as isize;
         let last = slices.saturating_sub(1);
         let (i_min, i_max) = (i(0).min(i(last)), i(0).max(i(last)));
         Lattice {
             n,
+            r,
             d,
             i_max,
-            width: REFINE * (n + 3) + (i_max - i_min) as usize,
+            width: r * (n + 3) + (i_max - i_min) as usize,
         }
     }
 
     /// Stored rays per phase, and per lattice row (phase-major: `(ρ mod R)·wq + ρ div R`).
-    fn phase_len(&self) -> usize {
-        self.width.div_ceil(REFINE)
+    pub(super) fn phase_len(&self) -> usize {
+        self.width.div_ceil(self.r)
     }
 
-    fn row_len(&self) -> usize {
-        REFINE * self.phase_len()
+    pub(super) fn row_len(&self) -> usize {
+        self.r * self.phase_len()
     }
 
-    fn window_len(&self) -> usize {
-        REFINE * (self.n + 3)
+    pub(super) fn window_len(&self) -> usize {
+        self.r * (self.n + 3)
     }
 
     /// `(i_k, f_k)` of the ray position `-x·d = i + f` at (fractional) slice x.
@@ -272,11 +144,11 @@ impl Lattice {
         (i as isize, y - i)
     }
 
-    fn window_start(&self, k: usize) -> usize {
+    pub(super) fn window_start(&self, k: usize) -> usize {
         (self.i_max - self.split(k as f64).0) as usize
     }
 
-    fn frac(&self, k: usize) -> f32 {
+    pub(super) fn frac(&self, k: usize) -> f32 {
         self.split(k as f64).1 as f32
     }
 
@@ -284,13 +156,13 @@ impl Lattice {
     /// fine coordinate `m - 2R + e` (`e = f_k - δ·d`) has coarse coordinate `Q - 2 + y`,
     /// `y = (p + e)/R ∈ [-½, 3/2)`; with `y = c + fr` its taps are the padded cells `Q + 1 + c`
     /// and `Q + 2 + c` (PAD = 3).
-    fn taps(&self, k: usize) -> [Taps; 3] {
+    pub(super) fn taps(&self, k: usize) -> [Taps; 3] {
         let (i_k, _) = self.split(k as f64);
         [-0.5, 0.0, 0.5].map(|delta| {
             let (i, f) = self.split(k as f64 + delta);
             let e = (i - i_k) as f64 + f;
             std::array::from_fn(|p| {
-                let y = (p as f64 + e) / REFINE as f64;
+                let y = (p as f64 + e) / self.r as f64;
                 let c = y.floor();
                 ((c + 1.0) as usize, (y - c) as f32)
             })
@@ -300,25 +172,25 @@ impl Lattice {
 
 /// Geometry of one sweep: dominant axis, in-slice lattices, Simpson weights.
 #[derive(Debug, Clone, Copy)]
-struct Sweep {
+pub(super) struct Sweep {
     /// Dominant axis (0 = x, 1 = y, 2 = z); the in-slice axes are u (faster in memory) and v.
-    a: usize,
-    n_a: usize,
+    pub(super) a: usize,
+    pub(super) n_a: usize,
     /// Density strides along a, u, v.
-    stride_a: usize,
-    stride_u: usize,
-    stride_v: usize,
+    pub(super) stride_a: usize,
+    pub(super) stride_u: usize,
+    pub(super) stride_v: usize,
     /// The sun lies toward +a: the sweep starts at slice n_a - 1.
-    sun_positive: bool,
-    lattice_u: Lattice,
-    lattice_v: Lattice,
+    pub(super) sun_positive: bool,
+    pub(super) lattice_u: Lattice,
+    pub(super) lattice_v: Lattice,
     /// Simpson weights K·ℓ/3 (each half of the midpoint) and K·ℓ/6 (each end).
-    simpson_mid: f32,
-    simpson_end: f32,
+    pub(super) simpson_mid: f32,
+    pub(super) simpson_end: f32,
 }
 
 impl Sweep {
-    fn new(dims: [usize; 3], s: [f64; 3], extinction: f32) -> Sweep {
+    fn new(dims: [usize; 3], s: [f64; 3], extinction: f32, [ru, rv]: [usize; 2]) -> Sweep {
         // Largest |s_a|, ties to the higher axis (contiguous slices).
         let mut a = 2;
         for axis in [1, 0] {
@@ -341,8 +213,8 @@ impl Sweep {
             stride_u: strides[u],
             stride_v: strides[v],
             sun_positive: s[a] > 0.0,
-            lattice_u: Lattice::new(dims[u], s[u] * inv, dims[a]),
-            lattice_v: Lattice::new(dims[v], s[v] * inv, dims[a]),
+            lattice_u: Lattice::new(dims[u], s[u] * inv, dims[a], ru),
+            lattice_v: Lattice::new(dims[v], s[v] * inv, dims[a], rv),
             simpson_mid: (kl / 3.0) as f32,
             simpson_end: (kl / 6.0) as f32,
         }
@@ -352,18 +224,19 @@ impl Sweep {
 /// One window row's step ([`cloudloop_isa::Kernel`], compiled per ISA with the same operations):
 /// blend each sample kind's two slice rows `(lo, hi, fr)` vertically into `blend`, then
 /// [`advance_rays`].
-struct AdvanceRow<'a> {
-    g: &'a mut [f32],
-    t: &'a mut [f32],
-    blend: &'a mut [f32],
-    rows: [(&'a [f32], &'a [f32], f32); 3],
-    pw: usize,
-    nq: usize,
-    wq: usize,
-    su: usize,
-    cols: &'a [Taps; 3],
-    mid: f32,
-    end: f32,
+pub(super) struct AdvanceRow<'a> {
+    pub(super) g: &'a mut [f32],
+    pub(super) t: &'a mut [f32],
+    pub(super) blend: &'a mut [f32],
+    pub(super) rows: [(&'a [f32], &'a [f32], f32); 3],
+    pub(super) pw: usize,
+    pub(super) nq: usize,
+    pub(super) wq: usize,
+    pub(super) ru: usize,
+    pub(super) su: usize,
+    pub(super) cols: &'a [Taps; 3],
+    pub(super) mid: f32,
+    pub(super) end: f32,
 }
 
 impl cloudloop_isa::Kernel for AdvanceRow<'_> {
@@ -378,6 +251,7 @@ impl cloudloop_isa::Kernel for AdvanceRow<'_> {
             pw,
             nq,
             wq,
+            ru,
             su,
             cols,
             mid,
@@ -388,25 +262,34 @@ impl cloudloop_isa::Kernel for AdvanceRow<'_> {
                 *o = l + fr * (h - l);
             }
         }
-        advance_rays(g, t, blend, pw, nq, wq, su, cols, mid, end);
+        advance_rays(g, t, blend, pw, nq, wq, ru, su, cols, mid, end);
     }
 }
 
 /// [`interpolate_row`] as a [`cloudloop_isa::Kernel`].
-struct InterpolateRow<'a> {
-    rows: [&'a [f32]; 4],
-    cu: [f32; 4],
-    cv: [f32; 4],
-    scratch: &'a mut [f32],
-    nq: usize,
-    out: &'a mut [f32],
+pub(super) struct InterpolateRow<'a> {
+    pub(super) rows: [&'a [f32]; 4],
+    pub(super) cu: [f32; 4],
+    pub(super) cv: [f32; 4],
+    pub(super) scratch: &'a mut [f32],
+    pub(super) nq: usize,
+    pub(super) ru: usize,
+    pub(super) out: &'a mut [f32],
 }
 
 impl cloudloop_isa::Kernel for InterpolateRow<'_> {
     type Output = ();
     #[inline(always)]
     fn run(self) {
-        interpolate_row(self.rows, self.cu, self.cv, self.scratch, self.nq, self.out);
+        interpolate_row(
+            self.rows,
+            self.cu,
+            self.cv,
+            self.scratch,
+            self.nq,
+            self.ru,
+            self.out,
+        );
     }
 }
 
@@ -424,6 +307,7 @@ fn advance_rays(
     pw: usize,
     nq: usize,
     wq: usize,
+    ru: usize,
     su: usize,
     cols: &[Taps; 3],
     mid: f32,
@@ -431,7 +315,7 @@ fn advance_rays(
 ) {
     for (p, t) in t.chunks_exact_mut(nq).enumerate() {
         let lattice = p + su;
-        let g = &mut g[(lattice % REFINE) * wq + lattice / REFINE..][..nq];
+        let g = &mut g[(lattice % ru) * wq + lattice / ru..][..nq];
         // Per kind: the taps of ray Q are row[Q + c] and row[Q + c + 1].
         let tap = |kind: usize| {
             let (c, f) = cols[kind][p];
@@ -458,7 +342,7 @@ fn advance_rays(
 }
 
 /// Catmull-Rom weights of the points at -1, 0, 1, 2 for a position `t ∈ [0, 1]` between 0 and 1.
-fn catmull_rom(t: f32) -> [f32; 4] {
+pub(super) fn catmull_rom(t: f32) -> [f32; 4] {
     let (t2, t3) = (t * t, t * t * t);
     [
         0.5 * (-t3 + 2.0 * t2 - t),
@@ -479,6 +363,7 @@ fn interpolate_row(
     cv: [f32; 4],
     scratch: &mut [f32],
     nq: usize,
+    ru: usize,
     out: &mut [f32],
 ) {
     let len = rows[0].len();
@@ -500,12 +385,12 @@ fn interpolate_row(
     }
     let n = out.len();
     // Window ray R(x + 2) + j is phase j mod R, Q = x + 2 + ⌊j / R⌋.
-    fn at(buf: &[f32], j: isize, nq: usize, n: usize) -> &[f32] {
-        let r = REFINE as isize;
+    fn at(buf: &[f32], j: isize, r: usize, nq: usize, n: usize) -> &[f32] {
+        let r = r as isize;
         let start = j.rem_euclid(r) as usize * nq + (2 + j.div_euclid(r)) as usize;
         &buf[start..][..n]
     }
-    let at = |buf, j| at(buf, j, nq, n);
+    let at = |buf, j| at(buf, j, ru, nq, n);
     let (c0, c1, c2, c3) = (at(col, -2), at(col, -1), at(col, 0), at(col, 1));
     let (l1, l2, h1, h2) = (at(lo, -1), at(lo, 0), at(hi, -1), at(hi, 0));
     for (((((((o, &c0), &c1), &c2), &c3), (&l1, &l2)), &h1), &h2) in out
