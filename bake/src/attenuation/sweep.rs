@@ -32,14 +32,20 @@ use super::{check_arrays, unit_sun};
 /// after its four ray rows (from a ring buffer in L1). The rays drifting across a band boundary
 /// are advanced by both bands; the result does not depend on the split (tested). The buffers
 /// are a few slices in size per band (the ray lattice at most ~4 slices for a diagonal sun),
-/// nothing is allocated per voxel. Cost ≈ 3·REFINE² bilinear samples per voxel.
+/// nothing is allocated per voxel. Cost ≈ 3·REFINE² = 48 bilinear samples per voxel: measured
+/// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, load average 4-9 from other
+/// builds) 128^3 sweep + exp 32–67 ns/voxel on avx512, 112–128× a memcpy of the volume.
 ///
 /// Accuracy against the fine ray march ([`optical_depth_raymarch`], max |ΔL| in the tests): for
 /// axis-aligned and exactly diagonal suns the rays pass through the voxel centres and the result
 /// is exact up to rounding (< 1e-4); for oblique suns ≤ 0.01 on smooth random fields, ≈ 0.015 on
 /// a uniform sphere, a slab and white noise. The limit is features thinner than the stencil: a
 /// filament one voxel thick with τ ≈ 1 across it gives up to ≈ 0.035 at the edges of its shadow
-/// (≈ 0.08 at τ ≈ 3 per voxel), with a mean error below 1e-3.
+/// (≈ 0.08 at τ ≈ 3 per voxel), with a mean error below 1e-3. On the real Mantaflow samples
+/// (sharp, K 1–1.5) the four suns of `bake/tests/attenuation_samples.rs` give ≤ 0.017, but over
+/// 60 random sun directions the max |ΔL| per frame ranges 0.007–0.083 (half of 240 ≤ 0.02): the
+/// worst directions are nearly parallel to a grid plane (one in-slice drift `|s_u|/|s_a|` or
+/// `|s_v|/|s_a|` below ≈ 0.1), where the lattice drifts slowly across voxel centres.
 pub fn optical_depth(
     density: &[f32],
     dims: [usize; 3],
@@ -51,7 +57,11 @@ pub fn optical_depth(
 }
 
 /// [`optical_depth`] with `refine = [R_u, R_v]` rays per voxel length along the slice's two axes
-/// (each 1..=[`REFINE`]).
+/// (each 1..=[`REFINE`]; u is x for a dominant z or y, y for a dominant x; v is the other one).
+/// Cost ∝ R_u·R_v. Exact for any R where the rays pass through the voxel centres (axis-aligned
+/// and diagonal suns); elsewhere fewer rays lose accuracy on sharp fields (max |ΔL| on the
+/// samples' four test suns: R = 1: 0.23, 2: 0.091, 3: 0.027, 4: 0.017), so [`optical_depth`]
+/// uses [`REFINE`] on both axes.
 pub fn optical_depth_refined(
     density: &[f32],
     dims: [usize; 3],
@@ -76,9 +86,12 @@ pub fn optical_depth_refined(
 /// Ray lattice refinement of [`optical_depth`]: rays per voxel length along each in-slice axis.
 ///
 /// 4, not 2: on the real Mantaflow samples (sharp, textured density) 2 rays per voxel gave
-/// max |ΔL| = 0.040 and 3 gave 0.027 against the brute-force march (test
-/// `bake/tests/attenuation_samples.rs`); 4 gives 0.017, inside the 0.02 requirement, at about
-/// 4× the cost of 2.
+/// max |ΔL| = 0.091 and 3 gave 0.027 against the brute-force march (test
+/// `bake/tests/attenuation_samples.rs`, worst of its four suns); 4 gives 0.017, inside the 0.02
+/// requirement, at about 4× the cost of 2. Fewer rays on one axis only do not help either:
+/// `[R_u, R_v]` = [4, 2] 0.035, [2, 4] 0.092, [4, 3] / [3, 4] over 60 random suns on the samples
+/// up to 0.10 (≤ 0.02 in 40 % of the cases), against 0.083 (50 %) for [4, 4] (see
+/// [`optical_depth`]).
 pub const REFINE: usize = 4;
 /// Zero border of the padded slice buffer (taps reach up to 3 voxels beyond the grid).
 pub(super) const PAD: usize = 3;
