@@ -34,7 +34,7 @@ use super::{check_arrays, unit_sun};
 /// are a few slices in size per band (the ray lattice at most ~4 slices for a diagonal sun),
 /// nothing is allocated per voxel. Cost ≈ 3·REFINE² = 48 bilinear samples per voxel: measured
 /// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, load average 4-9 from other
-/// builds) 128^3 sweep + exp 32–67 ns/voxel on avx512, 112–128× a memcpy of the volume.
+/// builds) 128^3 sweep + exp 32–67 ns/voxel on avx512, 94–128× a memcpy of the volume.
 ///
 /// Accuracy against the fine ray march ([`optical_depth_raymarch`], max |ΔL| in the tests): for
 /// axis-aligned and exactly diagonal suns the rays pass through the voxel centres and the result
