@@ -310,7 +310,7 @@ mod tests {
         let b = BakeArgs::from_words(&a.to_words()).unwrap();
         assert_eq!(format!("{:?}", a.options()), format!("{:?}", b.options()));
         assert_eq!(a.to_words(), b.to_words());
-        assert_eq!(b.extinction, Extinction(Some(0.123456789)));
+        assert_eq!(b.extinction, Extinction(Some(0.123_456_79)));
         let auto = BakeArgs::from_words(&[]).unwrap();
         assert!(auto
             .to_words()

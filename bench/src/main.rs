@@ -73,6 +73,8 @@ pub struct Config {
     pub only_distances: bool,
     /// `--only player`: the machine limits, the workload, its two bakes and the player section.
     pub only_player: bool,
+    /// `--only attenuation`: the machine limits and the attenuation section alone.
+    pub only_attenuation: bool,
 }
 
 impl Config {
@@ -102,6 +104,7 @@ impl Config {
             only_farm: false,
             only_distances: false,
             only_player: false,
+            only_attenuation: false,
         }
     }
     fn full() -> Config {
@@ -130,6 +133,7 @@ impl Config {
             only_farm: false,
             only_distances: false,
             only_player: false,
+            only_attenuation: false,
         }
     }
 }
@@ -165,7 +169,7 @@ fn sky_samples() -> Vec<PathBuf> {
 const USAGE: &str =
     "usage: cloudloop-bench [--quick | --full] [--only build-step | --only skylight | --only viewer
                        | --only bounded | --only cycles | --only farm | --only distances
-                       | --only player]
+                       | --only player | --only attenuation]
   --quick  32 frames x 64^3 synthetic workload, reduced scaling sweep (default, ~1-2 min)
   --full   64 frames x 128^3 synthetic workload, full scaling sweep (~5-10 min)
   --only build-step  the machine limits, the workload and the --if-changed section only
@@ -177,6 +181,8 @@ const USAGE: &str =
   --only farm        the machine limits and the farm-bake (cloudloop-farm) section only
   --only distances   the machine limits, the workload (in memory) and the eq. 1 section only
   --only player      the machine limits, the workload's raw and zstd bakes and the player section
+  --only attenuation the machine limits and the attenuation (eq. 3) section only (the same
+                     frame as the full run's: frame 5 of the synthetic sequence)
 Needs the release binaries: cargo build --release --workspace --bins";
 
 fn main() -> ExitCode {
@@ -215,9 +221,10 @@ fn main() -> ExitCode {
         Some("farm") => cfg.only_farm = true,
         Some("distances") => cfg.only_distances = true,
         Some("player") => cfg.only_player = true,
+        Some("attenuation") => cfg.only_attenuation = true,
         Some(other) => {
             eprintln!(
-                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles, farm, distances and player\n{USAGE}"
+                "cloudloop-bench: --only {other:?}: the sections are build-step, skylight, viewer, bounded, cycles, farm, distances, player and attenuation\n{USAGE}"
             );
             return ExitCode::from(2);
         }
@@ -307,6 +314,11 @@ fn run(cfg: &Config) -> anyhow::Result<()> {
         ctx.farm(&mut r)?;
         r.summary();
         return Ok(());
+    }
+    if cfg.only_attenuation {
+        ctx.attenuation(&mut r);
+        r.summary();
+        return r.take_write_error().map_or(Ok(()), Err);
     }
     if cfg.only_bounded {
         ctx.bounded(&mut r)?;
