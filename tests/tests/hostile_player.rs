@@ -48,6 +48,25 @@ fn flip(path: &Path, at: u64) {
     std::fs::write(path, b).unwrap();
 }
 
+/// Waits up to 60 s for `child` to exit (killing it and failing with `what` otherwise); its
+/// exit status and stderr.
+fn wait_stderr(mut child: std::process::Child, what: &str) -> (std::process::ExitStatus, String) {
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("stream {what} within 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    (status, err)
+}
+
 #[test]
 fn verify_intact_package_exits_0() {
     let dir = tempdir();
@@ -189,7 +208,7 @@ fn stream_survives_replacement_and_reports_truncation() {
     let t = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(!t.contains("panicked") && !t.contains("error"), "{t}");
 
-    let mut child = spawn();
+    let child = spawn();
     std::thread::sleep(Duration::from_millis(300));
     std::fs::OpenOptions::new()
         .write(true)
@@ -197,19 +216,7 @@ fn stream_survives_replacement_and_reports_truncation() {
         .unwrap()
         .set_len(8192)
         .unwrap();
-    let start = std::time::Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if start.elapsed() > Duration::from_secs(60) {
-            let _ = child.kill();
-            panic!("stream neither finished nor noticed the truncation within 60 s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let mut err = String::new();
-    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    let (status, err) = wait_stderr(child, "neither finished nor noticed the truncation");
     // Either it had already finished (exit 0), or it noticed the truncation (exit 1); a signal
     // (SIGBUS) means it touched a page past the new end of the file.
     match status.code() {
@@ -229,7 +236,7 @@ fn stream_reports_an_in_place_rewrite_after_its_checks_were_remembered() {
     let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
     let at = Package::open(&pkg).unwrap().chunk(3, 1, 0).record.offset;
     std::thread::sleep(cloudloop_format::RACY_FINE);
-    let mut child = Command::new(bin(PLAY))
+    let child = Command::new(bin(PLAY))
         .args([
             "stream",
             pkg.to_str().unwrap(),
@@ -248,19 +255,7 @@ fn stream_reports_an_in_place_rewrite_after_its_checks_were_remembered() {
     f.seek(SeekFrom::Start(at)).unwrap();
     f.write_all(&[0x5a; 16]).unwrap();
     drop(f);
-    let start = std::time::Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if start.elapsed() > Duration::from_secs(60) {
-            let _ = child.kill();
-            panic!("stream did not notice the rewrite within 60 s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let mut err = String::new();
-    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    let (status, err) = wait_stderr(child, "did not notice the rewrite");
     assert_eq!(status.code(), Some(1), "{status}: {err}");
     assert!(
         err.contains("changed on disk")
