@@ -98,8 +98,8 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
             };
             cloudloop_isa::dispatch(TilePartial {
                 frames,
-                bi,
-                bj,
+                rows: bi * TILE..((bi + 1) * TILE).min(n),
+                cols: bj * TILE..((bj + 1) * TILE).min(n),
                 range: lo..hi,
                 tail,
             })
@@ -290,10 +290,9 @@ pub fn distance_block(plan: &DistancePlan, rows: &[&[f32]], cols: Option<&[&[f32
         });
         return d;
     }
-    // Chunks of at most TILE frames; a chunk pair is given to `tile_partial` as tiles 0 and 1 of
-    // a stand-in sequence (rows padded to TILE with their last frame; padded results dropped),
-    // or as tile 0 alone for a chunk against itself. Per pair, the kernel's sums depend only on
-    // the two frames and the voxel range, not on the tile position.
+    // Chunks of at most TILE frames; a chunk pair is given to `tile_partial` as the two halves of
+    // a stand-in sequence (no padding: a block smaller than TILE computes only its own pairs),
+    // or alone for a chunk against itself, on the run-time ISA like `distance_matrix`.
     let (rt, ct) = (nr.div_ceil(TILE), nc.div_ceil(TILE));
     let chunk_pairs: Vec<(usize, usize)> = (0..rt)
         .flat_map(|a| (if diagonal { a } else { 0 }..ct).map(move |b| (a, b)))
@@ -314,15 +313,21 @@ pub fn distance_block(plan: &DistancePlan, rows: &[&[f32]], cols: Option<&[&[f32
             } else {
                 0..0
             };
-            if diagonal && a == b {
-                tile_partial(r, 0, 0, lo..hi, tail)
+            // A chunk against itself, or the two chunks side by side: per pair, the kernel's
+            // sums depend only on the two frames and the voxel range, not on their positions.
+            let (frames, rows, cols) = if diagonal && a == b {
+                (r.to_vec(), 0..r.len(), 0..r.len())
             } else {
-                let stand_in: Vec<&[f32]> = (0..TILE)
-                    .map(|k| r[k.min(r.len() - 1)])
-                    .chain(c.iter().copied())
-                    .collect();
-                tile_partial(&stand_in, 0, 1, lo..hi, tail)
-            }
+                let both: Vec<&[f32]> = r.iter().chain(c).copied().collect();
+                (both, 0..r.len(), r.len()..r.len() + c.len())
+            };
+            cloudloop_isa::dispatch(TilePartial {
+                frames: &frames,
+                rows,
+                cols,
+                range: lo..hi,
+                tail,
+            })
         })
         .collect();
     // Combine in segment order per pair, as distance_matrix does.
@@ -341,16 +346,17 @@ pub fn distance_block(plan: &DistancePlan, rows: &[&[f32]], cols: Option<&[&[f32
     d
 }
 
-/// Partial sums of one tile pair (rows from tile `bi`, columns from tile `bj`, `bi ≤ bj`) over the
-/// vector-kernel voxel range `range` (multiples of SUB) plus the scalar voxel range `tail`.
-/// Returns TILE×TILE sums; entries with i ≥ j or beyond n are garbage/zero and ignored.
+/// Partial sums of one tile pair (the frames `rows` × `cols` of `frames`, at most TILE each, the
+/// same range or `rows` entirely before `cols`) over the vector-kernel voxel range `range`
+/// (multiples of SUB) plus the scalar voxel range `tail`. Returns TILE×TILE sums, pair (i, j) at
+/// (i − rows.start)·TILE + j − cols.start; entries with i ≥ j or outside the ranges are zero.
 ///
 /// A [`cloudloop_isa::Kernel`]: compiled for every ISA (the micro-kernel is inlined into it), the
 /// same operations in the same order on each, so D is bit-identical on every path.
 struct TilePartial<'a> {
     frames: &'a [&'a [f32]],
-    bi: usize,
-    bj: usize,
+    rows: std::ops::Range<usize>,
+    cols: std::ops::Range<usize>,
     range: std::ops::Range<usize>,
     tail: std::ops::Range<usize>,
 }
@@ -361,30 +367,30 @@ impl cloudloop_isa::Kernel for TilePartial<'_> {
     fn run(self) -> Vec<f64> {
         let TilePartial {
             frames,
-            bi,
-            bj,
+            rows,
+            cols,
             range,
             tail,
         } = self;
-        tile_partial(frames, bi, bj, range, tail)
+        tile_partial(frames, rows, cols, range, tail)
     }
 }
 
 #[inline(always)]
 fn tile_partial(
     frames: &[&[f32]],
-    bi: usize,
-    bj: usize,
+    rows: std::ops::Range<usize>,
+    cols: std::ops::Range<usize>,
     range: std::ops::Range<usize>,
     tail: std::ops::Range<usize>,
 ) -> Vec<f64> {
-    let n = frames.len();
-    let rows: Vec<usize> = (bi * TILE..((bi + 1) * TILE).min(n)).collect();
-    let cols: Vec<usize> = (bj * TILE..((bj + 1) * TILE).min(n)).collect();
+    debug_assert!(rows.len() <= TILE && cols.len() <= TILE);
+    let diagonal = rows == cols;
+    let rows: Vec<usize> = rows.collect();
+    let cols: Vec<usize> = cols.collect();
     // Per pair, F64_LANES f64 lanes summed over the blocks (pair p's lanes at p·F64_LANES..);
     // reduced to one value per pair below, in lane order.
     let mut wide = vec![0.0f64; TILE * TILE * F64_LANES];
-    let diagonal = bi == bj;
 
     let mut start = range.start;
     while start < range.end {
