@@ -55,9 +55,8 @@ pub struct Package {
     path: PathBuf,
     storage: Storage,
     file: Option<File>,
-    /// The file's length, mtime and ctime at open (mapped packages only).
-    stamp: Option<Stamp>,
-    /// Raw chunks whose checksum [`Package::check_chunk`] has checked.
+    /// The file's length, mtime and ctime at open (mapped packages only), and the raw chunks
+    /// whose checksum [`Package::check_chunk`] has checked since.
     checked: Checked,
     header: Header,
     sections: Vec<SectionEntry>,
@@ -271,7 +270,7 @@ impl Package {
         let Some(now) = self.stamp_now()? else {
             return Ok(());
         };
-        self.changed(self.stamp.as_ref().and_then(|s| s.content_change(&now)))?;
+        self.changed(self.checked.stamp().and_then(|s| s.content_change(&now)))?;
         self.checked.status_changed(now.ctime);
         Ok(())
     }
@@ -282,7 +281,7 @@ impl Package {
         let Some(now) = self.stamp_now()? else {
             return Ok(());
         };
-        self.changed(self.stamp.as_ref().and_then(|s| s.length_change(&now)))
+        self.changed(self.checked.stamp().and_then(|s| s.length_change(&now)))
     }
 
     fn stamp_now(&self) -> Result<Option<Stamp>> {

@@ -52,7 +52,6 @@ impl Package {
             path,
             storage,
             file,
-            stamp,
             checked,
             header,
             sections,

@@ -132,6 +132,11 @@ impl Checked {
         }
     }
 
+    /// The file's stamp at open (`None`: bytes in memory).
+    pub(super) fn stamp(&self) -> Option<&Stamp> {
+        self.stamp.as_ref()
+    }
+
     fn seen(&self) -> Seen {
         *self.seen.read().unwrap_or_else(|p| p.into_inner())
     }
