@@ -417,6 +417,9 @@ fn interpolate_row(
         .zip(h2)
     {
         let v = (cu[0] * c0 + cu[1] * c1) + (cu[2] * c2 + cu[3] * c3);
-        *o = v.clamp(l1.min(l2), h1.max(h2));
+        // max-then-min, not `f32::clamp`: clamp asserts lo <= hi per element (always true here:
+        // lo <= l1 <= h1 <= hi), and that panic branch kept LLVM from vectorising this loop.
+        let (lo, hi) = (l1.min(l2), h1.max(h2));
+        *o = v.max(lo).min(hi);
     }
 }
