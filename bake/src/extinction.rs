@@ -72,9 +72,61 @@ pub fn extinction_from_depths(depths: &mut [f64]) -> f32 {
     if depths.is_empty() {
         return DEFAULT_EXTINCTION;
     }
-    let k = ((depths.len() - 1) as f64 * AUTO_PERCENTILE).round() as usize;
+    let k = percentile_rank(depths.len() as u64) as usize;
     let (_, p, _) = depths.select_nth_unstable_by(k, f64::total_cmp);
-    round3(AUTO_DEPTH / *p)
+    extinction_from_percentile(*p)
+}
+
+/// The 0-based rank in ascending order of the [`AUTO_PERCENTILE`] among `count > 0` column
+/// depths.
+pub fn percentile_rank(count: u64) -> u64 {
+    ((count - 1) as f64 * AUTO_PERCENTILE).round() as u64
+}
+
+/// K from the [`AUTO_PERCENTILE`] column depth `p` (the value at [`percentile_rank`]).
+pub fn extinction_from_percentile(p: f64) -> f32 {
+    round3(AUTO_DEPTH / p)
+}
+
+/// Digits of the radix selection of [`select_rank`]: 4 passes of 16 bits over an f64's bits.
+const DIGIT_BITS: u32 = 16;
+
+/// The value of 0-based rank `k` in ascending order among `count` positive finite f64 values
+/// that `pass` can stream any number of times (it calls its argument once per value, in any
+/// order, and returns an error of the source). Exact: the same value as sorting them would
+/// give (for positive finite f64 the order of the values is the order of their bit patterns),
+/// found by a radix selection on those bits, 16 at a time: four passes, each counting the next
+/// 16 bits of the values that share the digits found so far, in a 2^16-entry histogram (512 KiB).
+/// What the bounded bake uses to pick `--extinction auto`'s percentile from column depths kept
+/// on disk instead of in memory. Written by hand: selection crates (e.g. `order-stat`,
+/// `kth`) work on an in-memory slice, which is what this avoids.
+pub fn select_rank<E>(
+    count: u64,
+    k: u64,
+    mut pass: impl FnMut(&mut dyn FnMut(f64)) -> Result<(), E>,
+) -> Result<f64, E> {
+    assert!(k < count, "select_rank: rank {k} of {count} values");
+    let mut hist = vec![0u64; 1 << DIGIT_BITS];
+    let (mut prefix, mut k) = (0u64, k);
+    for digit in 0..64 / DIGIT_BITS {
+        let shift = 64 - DIGIT_BITS * (digit + 1);
+        hist.fill(0);
+        pass(&mut |v: f64| {
+            debug_assert!(v.is_finite() && v > 0.0, "select_rank: {v}");
+            let bits = v.to_bits();
+            // The digits above this one (none in the first pass) must match the prefix.
+            if digit == 0 || bits >> (shift + DIGIT_BITS) == prefix {
+                hist[((bits >> shift) & 0xFFFF) as usize] += 1;
+            }
+        })?;
+        let mut d = 0;
+        while k >= hist[d] {
+            k -= hist[d];
+            d += 1;
+        }
+        prefix = (prefix << DIGIT_BITS) | d as u64;
+    }
+    Ok(f64::from_bits(prefix))
 }
 
 /// `x` rounded to 3 significant digits (through its decimal text, so it prints as such).
@@ -91,6 +143,59 @@ fn round3(x: f64) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn streamed_radix_selection_is_exact() {
+        // Random positive values with many duplicates and a wide exponent range; every rank of
+        // a few sizes agrees with sorting.
+        let mut x = 0x9e3779b97f4a7c15u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for len in [1usize, 2, 3, 17, 1000] {
+            let v: Vec<f64> = (0..len)
+                .map(|_| {
+                    let r = next();
+                    // A few distinct values repeated, and wide-ranging ones.
+                    if r % 3 == 0 {
+                        [1.0, 2.5e-7, 3.0e5][(r >> 8) as usize % 3]
+                    } else {
+                        f64::from_bits((r >> 2) % 0x7fe0_0000_0000_0000 + 1)
+                    }
+                })
+                .collect();
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            for k in 0..len as u64 {
+                let got = select_rank(len as u64, k, |f| {
+                    v.iter().for_each(|&d| f(d));
+                    Ok::<(), ()>(())
+                })
+                .unwrap();
+                assert_eq!(
+                    got.to_bits(),
+                    sorted[k as usize].to_bits(),
+                    "len {len} k {k}"
+                );
+            }
+            let mut m = v.clone();
+            let k = percentile_rank(len as u64);
+            let p = select_rank(len as u64, k, |f| {
+                v.iter().for_each(|&d| f(d));
+                Ok::<(), ()>(())
+            })
+            .unwrap();
+            assert_eq!(
+                extinction_from_percentile(p),
+                extinction_from_depths(&mut m)
+            );
+        }
+        // The source's error is passed on.
+        assert_eq!(select_rank(3, 0, |_| Err::<(), _>("gone")), Err("gone"));
+    }
 
     #[test]
     fn the_95th_percentile_column_gets_depth_4() {

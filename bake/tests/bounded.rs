@@ -173,6 +173,12 @@ fn the_spill_cache_goes_on_error_and_after_a_killed_bake() {
         std::os::unix::process::parent_id()
     );
     std::fs::write(tmp.path().join(&dead), b"old frames").unwrap();
+    // The column depths of --extinction auto are such a temporary file too.
+    let dead_depths = format!(
+        ".c.cloudloop.depths.tmp-{}",
+        cloudloop_format::testing::dead_pid()
+    );
+    std::fs::write(tmp.path().join(&dead_depths), b"old depths").unwrap();
     std::fs::write(tmp.path().join(&live), b"running").unwrap();
     bake_bounded(&inputs, &out, &options(), &big, &Silent).unwrap();
     assert_eq!(names(tmp.path()), vec![live]);

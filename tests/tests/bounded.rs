@@ -92,10 +92,11 @@ fn a_budget_below_the_need_is_refused_with_the_number() {
         "cloudloop-bake",
         &[&f, "--raw-dims", &raw_dims(), "-o", &out, "--memory", "2M"],
     );
-    // 40 frames: 24·40² bytes of matrices, the 1 MiB spill buffer, one f64 column depth per
-    // 64² column per frame for --extinction auto, two block frames and 3 for the per-frame
-    // stage.
-    let needed = 24 * 40 * 40 + (1 << 20) + 40 * 64 * 64 * 8 + 5 * (4 << 18);
+    // 40 frames: 24·40² bytes of matrices, the 1 MiB spill buffer, for --extinction auto one
+    // frame's f64 column depths (64² columns) with the depth file's 1 MiB buffer and 512 KiB
+    // histogram (the other frames' depths wait on disk), two block frames and 3 for the
+    // per-frame stage.
+    let needed = 24 * 40 * 40 + (1 << 20) + 64 * 64 * 8 + (3 << 19) + 5 * (4 << 18);
     assert!(
         e.contains(&format!("--memory of 2097152 bytes (2.0 MiB) is below what this bake needs: at least {needed} bytes")),
         "{e}"
@@ -175,7 +176,10 @@ fn the_spill_cache_goes_on_sigterm_and_after_sigkill_with_the_next_bake() {
     let (mut child, spill) = spilling_bake(&args, &tmp);
     child.kill().unwrap();
     child.wait().unwrap();
-    assert_eq!(listing(&tmp), [spill]);
+    // The column depths of --extinction auto lie beside the spill cache, a temporary file of
+    // the same kind.
+    let depths = spill.replace(".spill.tmp-", ".depths.tmp-");
+    assert_eq!(listing(&tmp), [depths, spill]);
     run_ok("cloudloop-bake", &args);
     assert_eq!(listing(&tmp), Vec::<String>::new());
 }

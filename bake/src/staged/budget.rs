@@ -127,7 +127,7 @@ impl Budget {
                 needed,
                 format!(
                     "{n} frames of {}x{}x{} voxels: 24·n² = {} bytes for the n² matrices D, D′ \
-                     and F, {} bytes for the column depths of --extinction auto, and {least} bytes for the stages' working set (two frames of \
+                     and F, {} bytes for one frame's column depths of --extinction auto and their file buffers, and {least} bytes for the stages' working set (two frames of \
                      {frame} bytes for the distance blocks with one frame and its encoder, or \
                      one input file and twice its frame)",
                     dims[0],
@@ -200,17 +200,19 @@ pub fn choose_path(inputs: &[PathBuf], opts: &BakeOptions) -> Result<Option<Budg
     Ok((need > budget.bytes).then_some(budget))
 }
 
-/// Bytes the scan keeps for the whole sequence: with `--extinction auto`, one f64 column depth
-/// toward the sun per non-empty column per frame ([`crate::extinction::column_depths`]), at
-/// most the largest face of the box per frame; nothing with an explicit K.
-pub fn scan_bytes(n: usize, dims: [usize; 3], opts: &BakeOptions) -> u64 {
+/// Bytes the scan keeps resident for `--extinction auto` (nothing with an explicit K): one
+/// frame's column depths toward the sun (one f64 per column of the largest face of the box,
+/// [`crate::extinction::column_depths`]) and the buffer and histogram of
+/// [`super::DepthSpill`], which keeps the depths of the other frames on disk. The same for any
+/// number of frames `_n`.
+pub fn scan_bytes(_n: usize, dims: [usize; 3], opts: &BakeOptions) -> u64 {
     if opts.extinction.is_some() {
         return 0;
     }
     let face = (dims[0] * dims[1])
         .max(dims[0] * dims[2])
         .max(dims[1] * dims[2]);
-    (n as u64).saturating_mul(face as u64 * 8)
+    face as u64 * 8 + super::depths::DEPTH_BYTES as u64
 }
 
 #[cfg(test)]
@@ -249,13 +251,14 @@ mod tests {
         assert!(e.contains("64 frames of 64x64x64 voxels"), "{e}");
         assert!(budget(needed).plan(64, dims, &opts(), 1000).is_ok());
         assert!(budget(needed - 1).plan(64, dims, &opts(), 1000).is_err());
-        // --extinction auto also keeps one f64 column depth per column of the largest face.
+        // --extinction auto also keeps one frame's f64 column depths (one per column of the
+        // largest face) and the depth file's buffers, whatever the frame count.
         let auto = BakeOptions::default();
-        assert_eq!(scan_bytes(64, dims, &auto), 64 * 64 * 64 * 8);
+        let scan = 64 * 64 * 8 + super::super::depths::DEPTH_BYTES as u64;
+        assert_eq!(scan_bytes(64, dims, &auto), scan);
+        assert_eq!(scan_bytes(100_000, dims, &auto), scan);
         assert!(budget(needed).plan(64, dims, &auto, 1000).is_err());
-        assert!(budget(needed + 64 * 64 * 64 * 8)
-            .plan(64, dims, &auto, 1000)
-            .is_ok());
+        assert!(budget(needed + scan).plan(64, dims, &auto, 1000).is_ok());
         // The matrices alone: 100000 frames need 24e10 bytes before any frame is read.
         let e = budget(1 << 30)
             .check_before_ingest(100_000, 10)

@@ -22,6 +22,7 @@
 //! stage 2 (over the union box); a new per-frame channel is one more plane of the encoder.
 
 pub mod budget;
+pub mod depths;
 pub mod spill;
 
 use std::path::{Path, PathBuf};
@@ -40,6 +41,7 @@ use crate::pipeline::{
 };
 
 pub use budget::{choose_path, matrix_bytes, scan_bytes, Budget, StagePlan};
+pub use depths::DepthSpill;
 use spill::SpillCache;
 
 /// What the bake may use: a memory budget and a folder for the spill cache (not recorded in
@@ -152,12 +154,15 @@ pub fn bake_bounded(
     let t = clock.start(Stage::Ingest, n as u64);
     let mut spill = SpillCache::create(&budget.spill_dir(out), out)?;
     let mut totals = ScanTotals::default();
-    // `--extinction auto`: every frame's column depths, collected as it is read once.
-    let mut depths: Vec<f64> = Vec::new();
+    // `--extinction auto`: every frame's column depths, written to disk as it is read once.
+    let mut depths = match opts.extinction {
+        None => Some(DepthSpill::create(&budget.spill_dir(out), out)?),
+        Some(_) => None,
+    };
     let seq = ingest::scan_sequence(inputs, &ingest_options(opts), group, |f: OwnFrame| {
         totals.add(&f.data);
-        if opts.extinction.is_none() {
-            crate::extinction::column_depths(&f.data, f.dims, sun, &mut depths);
+        if let Some(depths) = depths.as_mut() {
+            depths.push_frame(&f.data, f.dims, sun)?;
         }
         spill.push(&f)?;
         obs.advance(1);
@@ -236,10 +241,11 @@ pub fn bake_bounded(
     // 4. Per frame: read back, attenuation + quantize + encode, append.
     let t = clock.start(Stage::Frames, n as u64);
     let max_density = summaries.iter().map(|s| s.max).fold(0f32, f32::max);
-    let extinction = opts
-        .extinction
-        .unwrap_or_else(|| crate::extinction::extinction_from_depths(&mut depths));
-    drop(depths);
+    let extinction = match (opts.extinction, depths.take()) {
+        (Some(k), _) => k,
+        (None, Some(mut depths)) => depths.extinction()?,
+        (None, None) => unreachable!("auto extinction keeps its depths"),
+    };
     let mut enc = FrameEncoder::new(opts, dims, sun, max_density, extinction, out);
     let meta = metadata(opts, &seq, n, sun, &model.params, &enc);
     let mut writer = PackageWriter::create(out, &meta)?;
