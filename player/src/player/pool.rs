@@ -127,6 +127,11 @@ impl Pool {
     }
 
     fn produce(&mut self, spec: FrameSpec) -> Result<[Place; SLOTS], PlayerError> {
+        // A frame with nothing to decode, check or blend is answered here, without waking the
+        // pool (see `Work::places_if_mapped`).
+        if let Some(places) = self.work.as_ref().and_then(|w| w.places_if_mapped(&spec)) {
+            return Ok(places);
+        }
         let sh = &*self.shared;
         let mut g = lock(&sh.slot);
         g.work = self.work.take();

@@ -89,6 +89,30 @@ impl Work {
         }
     }
 
+    /// The places of a frame that needs no work at all: a plain frame whose planes are all
+    /// zero-copy in the map and, when checking, whose chunks are all remembered as checked
+    /// ([`Package::is_chunk_checked`]). `None` for any other frame. The same places
+    /// [`Work::produce`] gives it, found without a parallel job (the pool runs this on the
+    /// calling thread: handing such a frame to the pool's worker cost two thread wake-ups,
+    /// ~30 µs, for ~1 µs of work).
+    pub(super) fn places_if_mapped(&self, spec: &FrameSpec) -> Option<[Place; SLOTS]> {
+        if spec.b.is_some() {
+            return None;
+        }
+        let (pkg, f) = (&self.pkg, spec.a as usize);
+        let cpp = pkg.chunks_per_plane();
+        let mut places = [Place::Src(0); SLOTS];
+        for (place, channel) in places.iter_mut().zip(&self.channels) {
+            let Some((c, _)) = *channel else { continue };
+            let checked = || (0..cpp).all(|k| pkg.is_chunk_checked(f, c, k));
+            if pkg.plane_bytes(f, c).is_none() || (self.check_raw_crc && !checked()) {
+                return None;
+            }
+            *place = Place::Map(spec.a);
+        }
+        Some(places)
+    }
+
     pub(super) fn produce(&mut self, spec: &FrameSpec) -> Result<[Place; SLOTS], PlayerError> {
         let frames = [Some(spec.a), spec.b];
         let mapped = self.load(frames)?;
@@ -249,7 +273,9 @@ impl SourcePlane {
     ) -> Result<bool, PlayerError> {
         let cpp = pkg.chunks_per_plane();
         if pkg.plane_bytes(f, c).is_some() {
-            if crc {
+            // Once every chunk of the plane is remembered (the steady state), a serial pass over
+            // its bits is all the check costs: no parallel job to start for each plane shown.
+            if crc && !(0..cpp).all(|k| pkg.is_chunk_checked(f, c, k)) {
                 let check = |k: usize| pkg.check_chunk(f, c, k);
                 if par {
                     (0..cpp).into_par_iter().try_for_each(check)?;
