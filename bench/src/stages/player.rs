@@ -67,6 +67,19 @@ impl Ctx {
                 n > 0 && x <= 3.0,
             );
         }
+        // The traffic floor of a crossfade frame: two source frames' planes read from the
+        // package's map and one frame written, with the cheapest arithmetic (a byte max).
+        let floor = two_source_floor(&raw, Duration::from_millis(300))?;
+        let per_cf = st.cf_s / st.cf_n.max(1) as f64;
+        r.row(
+            "  floor: read 2 frames' planes from the map, write 1 (byte max, same threads)",
+            format!(
+                "{:>9} = {:.2}x memcpy; raw crossfade frames = {:.2}x this floor",
+                secs(floor),
+                floor / mc,
+                per_cf / floor
+            ),
+        );
         // Crossfade frames on each path this CPU has (the same frames on each: tested).
         for isa in Isa::available() {
             let st = with_isa(isa, || play(&raw, base, secs_play / 2.0))?;
@@ -154,6 +167,58 @@ impl Ctx {
         }
         Ok(())
     }
+}
+
+/// Seconds per frame of the memory traffic of a crossfade with none of its arithmetic: for
+/// pairs of source frames (f, f + n/2) of `pkg`, every channel plane of both read from the map
+/// and `max` written to one output buffer per channel, split over the rayon threads in blocks
+/// like the player's blend (mean over at least `min_total`, after touching every mapped page).
+fn two_source_floor(pkg: &Path, min_total: Duration) -> anyhow::Result<f64> {
+    use cloudloop_format::Package;
+    use rayon::prelude::*;
+    let p = Package::open(pkg).with_context(|| format!("opening {}", pkg.display()))?;
+    let n = p.frames();
+    let planes = |f: usize| -> anyhow::Result<Vec<&[u8]>> {
+        (0..2)
+            .map(|c| {
+                p.plane_bytes(f, c)
+                    .context("the floor needs a raw (zero-copy) package")
+            })
+            .collect()
+    };
+    for f in 0..n {
+        black_box(
+            planes(f)?
+                .iter()
+                .map(|b| {
+                    b.iter()
+                        .step_by(4096)
+                        .map(|&x| usize::from(x))
+                        .sum::<usize>()
+                })
+                .sum::<usize>(),
+        );
+    }
+    let mut out: Vec<Vec<u8>> = planes(0)?.iter().map(|b| vec![0u8; b.len()]).collect();
+    let (mut frames, mut f) = (0u64, 0usize);
+    let start = Instant::now();
+    while frames < 20 || start.elapsed() < min_total {
+        let (a, b) = (planes(f)?, planes((f + n / 2) % n)?);
+        for ((o, x), y) in out.iter_mut().zip(&a).zip(&b) {
+            o.par_chunks_mut(1 << 16)
+                .zip(x.par_chunks(1 << 16))
+                .zip(y.par_chunks(1 << 16))
+                .for_each(|((o, x), y)| {
+                    for ((o, &x), &y) in o.iter_mut().zip(x).zip(y) {
+                        *o = x.max(y);
+                    }
+                });
+        }
+        black_box(&mut out);
+        frames += 1;
+        f = (f + 1) % n;
+    }
+    Ok(start.elapsed().as_secs_f64() / frames as f64)
 }
 
 /// Frames/s of a player, split by frame kind.
