@@ -33,8 +33,8 @@ use super::{check_arrays, unit_sun};
 /// are advanced by both bands; the result does not depend on the split (tested). The buffers
 /// are a few slices in size per band (the ray lattice at most ~4 slices for a diagonal sun),
 /// nothing is allocated per voxel. Cost ≈ 3·REFINE² = 48 bilinear samples per voxel: measured
-/// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, load average 4-9 from other
-/// builds) 128^3 sweep + exp 32–67 ns/voxel on avx512, 94–128× a memcpy of the volume.
+/// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 12.4
+/// ns/voxel, sweep + exp on avx512 16 ns/voxel, 60× a memcpy of the volume (BENCHMARKS.md).
 ///
 /// Accuracy against the fine ray march ([`optical_depth_raymarch`], max |ΔL| in the tests): for
 /// axis-aligned and exactly diagonal suns the rays pass through the voxel centres and the result
