@@ -88,7 +88,7 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
         .collect();
     let partials: Vec<Vec<f64>> = tasks
         .par_iter()
-        .map(|&(t, s)| {
+        .map_init(Vec::new, |wide, &(t, s)| {
             let (bi, bj) = tile_pairs[t];
             let (lo, hi) = bounds[s];
             let tail = if s + 1 == segments {
@@ -102,6 +102,7 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
                 cols: bj * TILE..((bj + 1) * TILE).min(n),
                 range: lo..hi,
                 tail,
+                wide,
             })
         })
         .collect();
@@ -303,7 +304,7 @@ pub fn distance_block(plan: &DistancePlan, rows: &[&[f32]], cols: Option<&[&[f32
         .collect();
     let partials: Vec<Vec<f64>> = tasks
         .par_iter()
-        .map(|&(t, s)| {
+        .map_init(Vec::new, |wide, &(t, s)| {
             let (a, b) = chunk_pairs[t];
             let r = &rows[a * TILE..((a + 1) * TILE).min(nr)];
             let c = &cols[b * TILE..((b + 1) * TILE).min(nc)];
@@ -327,6 +328,7 @@ pub fn distance_block(plan: &DistancePlan, rows: &[&[f32]], cols: Option<&[&[f32
                 cols,
                 range: lo..hi,
                 tail,
+                wide,
             })
         })
         .collect();
@@ -359,6 +361,10 @@ struct TilePartial<'a> {
     cols: std::ops::Range<usize>,
     range: std::ops::Range<usize>,
     tail: std::ops::Range<usize>,
+    /// The per-pair f64 lanes, reused from task to task by the same worker (`map_init`): a
+    /// fresh 256 KiB buffer per task came from a fresh memory map, and its page faults, zeroing
+    /// and unmapping (a TLB shootdown of the other cores) cost D about 1.1-1.2× (measured).
+    wide: &'a mut Vec<f64>,
 }
 
 impl cloudloop_isa::Kernel for TilePartial<'_> {
@@ -371,8 +377,9 @@ impl cloudloop_isa::Kernel for TilePartial<'_> {
             cols,
             range,
             tail,
+            wide,
         } = self;
-        tile_partial(frames, rows, cols, range, tail)
+        tile_partial(frames, rows, cols, range, tail, wide)
     }
 }
 
@@ -383,6 +390,7 @@ fn tile_partial(
     cols: std::ops::Range<usize>,
     range: std::ops::Range<usize>,
     tail: std::ops::Range<usize>,
+    wide: &mut Vec<f64>,
 ) -> Vec<f64> {
     debug_assert!(rows.len() <= TILE && cols.len() <= TILE);
     let diagonal = rows == cols;
@@ -390,7 +398,8 @@ fn tile_partial(
     let cols: Vec<usize> = cols.collect();
     // Per pair, F64_LANES f64 lanes summed over the blocks (pair p's lanes at p·F64_LANES..);
     // reduced to one value per pair below, in lane order.
-    let mut wide = vec![0.0f64; TILE * TILE * F64_LANES];
+    wide.clear();
+    wide.resize(TILE * TILE * F64_LANES, 0.0);
 
     let mut start = range.start;
     while start < range.end {
