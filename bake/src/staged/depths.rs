@@ -37,17 +37,8 @@ pub struct DepthSpill {
 impl DepthSpill {
     /// Creates the file for output `out` in `dir` (removing those of killed bakes first).
     pub fn create(dir: &Path, out: &Path) -> Result<DepthSpill, BakeError> {
-        let name = out
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "cloudloop".into());
-        let file = AtomicFile::create(dir.join(format!("{name}.depths")))?;
-        let path = file.temp_path().to_path_buf();
-        let reader = File::open(&path).map_err(|source| BakeError::Spill {
-            path: path.clone(),
-            action: "cannot open the column depths for reading".into(),
-            source,
-        })?;
+        let (file, reader, path) =
+            super::spill::temporary(dir, out, "depths", "the column depths")?;
         Ok(DepthSpill {
             file,
             reader,

@@ -44,25 +44,33 @@ pub struct SpillCache {
     pub bytes_read: u64,
 }
 
-/// The cache file's target name for output `out` in `dir` (its temporary name is what exists).
-fn target(dir: &Path, out: &Path) -> PathBuf {
+/// A bounded bake's temporary file for output `out` in `dir`: an uncommitted [`AtomicFile`]
+/// whose target is `<OUT name>.<kind>` (its temporary name is what exists; those of killed bakes
+/// are removed first), a reader on it, and its temporary path. `what` names it in errors.
+pub(super) fn temporary(
+    dir: &Path,
+    out: &Path,
+    kind: &str,
+    what: &str,
+) -> Result<(AtomicFile, File, PathBuf), BakeError> {
     let name = out
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "cloudloop".into());
-    dir.join(format!("{name}.spill"))
+    let file = AtomicFile::create(dir.join(format!("{name}.{kind}")))?;
+    let path = file.temp_path().to_path_buf();
+    let reader = File::open(&path).map_err(|source| BakeError::Spill {
+        path: path.clone(),
+        action: format!("cannot open {what} for reading"),
+        source,
+    })?;
+    Ok((file, reader, path))
 }
 
 impl SpillCache {
     /// Creates the cache for output `out` in `dir` (removing caches of killed bakes first).
     pub fn create(dir: &Path, out: &Path) -> Result<SpillCache, BakeError> {
-        let file = AtomicFile::create(target(dir, out))?;
-        let path = file.temp_path().to_path_buf();
-        let reader = File::open(&path).map_err(|source| BakeError::Spill {
-            path: path.clone(),
-            action: "cannot open the spill cache for reading".into(),
-            source,
-        })?;
+        let (file, reader, path) = temporary(dir, out, "spill", "the spill cache")?;
         Ok(SpillCache {
             file,
             reader,

@@ -169,10 +169,24 @@ impl Ctx {
     }
 }
 
+/// Faults the map of `pkg` in: one byte of every page of every zero-copy plane (the package is
+/// in the page cache already, it was just written).
+fn fault_in(pkg: &cloudloop_format::Package) {
+    let mut touched = 0u64;
+    for f in 0..pkg.frames() {
+        for c in 0..2 {
+            if let Some(b) = pkg.plane_bytes(f, c) {
+                touched += b.iter().step_by(4096).map(|&x| u64::from(x)).sum::<u64>();
+            }
+        }
+    }
+    black_box(touched);
+}
+
 /// Seconds per frame of the memory traffic of a crossfade with none of its arithmetic: for
 /// pairs of source frames (f, f + n/2) of `pkg`, every channel plane of both read from the map
 /// and `max` written to one output buffer per channel, split over the rayon threads in blocks
-/// like the player's blend (mean over at least `min_total`, after touching every mapped page).
+/// like the player's blend (mean over at least `min_total`, after [`fault_in`]).
 fn two_source_floor(pkg: &Path, min_total: Duration) -> anyhow::Result<f64> {
     use cloudloop_format::Package;
     use rayon::prelude::*;
@@ -186,19 +200,7 @@ fn two_source_floor(pkg: &Path, min_total: Duration) -> anyhow::Result<f64> {
             })
             .collect()
     };
-    for f in 0..n {
-        black_box(
-            planes(f)?
-                .iter()
-                .map(|b| {
-                    b.iter()
-                        .step_by(4096)
-                        .map(|&x| usize::from(x))
-                        .sum::<usize>()
-                })
-                .sum::<usize>(),
-        );
-    }
+    fault_in(&p);
     let mut out: Vec<Vec<u8>> = planes(0)?.iter().map(|b| vec![0u8; b.len()]).collect();
     let (mut frames, mut f) = (0u64, 0usize);
     let start = Instant::now();
@@ -238,20 +240,7 @@ struct PlayStats {
 fn play(pkg: &Path, opts: PlayerOptions, seconds: f64) -> anyhow::Result<PlayStats> {
     let mut p =
         Player::open_with(pkg, opts).with_context(|| format!("opening {}", pkg.display()))?;
-    // Fault the map in: every page of every plane (the package is in the page cache already,
-    // it was just written).
-    let mut touched = 0u64;
-    {
-        let pk = p.package();
-        for f in 0..pk.frames() {
-            for c in 0..2 {
-                if let Some(b) = pk.plane_bytes(f, c) {
-                    touched += b.iter().step_by(4096).map(|&x| x as u64).sum::<u64>();
-                }
-            }
-        }
-    }
-    black_box(touched);
+    fault_in(p.package());
     for _ in 0..2 * p.package().frames() {
         black_box(p.next_frame()?.density.len());
     }

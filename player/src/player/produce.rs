@@ -100,12 +100,11 @@ impl Work {
             return None;
         }
         let (pkg, f) = (&self.pkg, spec.a as usize);
-        let cpp = pkg.chunks_per_plane();
         let mut places = [Place::Src(0); SLOTS];
         for (place, channel) in places.iter_mut().zip(&self.channels) {
             let Some((c, _)) = *channel else { continue };
-            let checked = || (0..cpp).all(|k| pkg.is_chunk_checked(f, c, k));
-            if pkg.plane_bytes(f, c).is_none() || (self.check_raw_crc && !checked()) {
+            if pkg.plane_bytes(f, c).is_none() || (self.check_raw_crc && !plane_checked(pkg, f, c))
+            {
                 return None;
             }
             *place = Place::Map(spec.a);
@@ -275,7 +274,7 @@ impl SourcePlane {
         if pkg.plane_bytes(f, c).is_some() {
             // Once every chunk of the plane is remembered (the steady state), a serial pass over
             // its bits is all the check costs: no parallel job to start for each plane shown.
-            if crc && !(0..cpp).all(|k| pkg.is_chunk_checked(f, c, k)) {
+            if crc && !plane_checked(pkg, f, c) {
                 let check = |k: usize| pkg.check_chunk(f, c, k);
                 if par {
                     (0..cpp).into_par_iter().try_for_each(check)?;
@@ -315,6 +314,12 @@ impl SourcePlane {
         }
         Ok(false)
     }
+}
+
+/// Whether every chunk of frame `f`'s plane of channel `c` is remembered as checked
+/// ([`Package::is_chunk_checked`]): a serial pass over the package's bits.
+fn plane_checked(pkg: &Package, f: usize, c: usize) -> bool {
+    (0..pkg.chunks_per_plane()).all(|k| pkg.is_chunk_checked(f, c, k))
 }
 
 /// The per-channel blend of a crossfade.
