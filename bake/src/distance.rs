@@ -72,9 +72,6 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
     if n < 2 || voxels == 0 {
         return d;
     }
-    if !frames.par_iter().all(|f| fits_f32_kernel(f)) {
-        return distance_matrix_wide(frames);
-    }
 
     let tiles = n.div_ceil(TILE);
     let tile_pairs: Vec<(usize, usize)> = (0..tiles)
@@ -86,7 +83,11 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
     let tasks: Vec<(usize, usize)> = (0..tile_pairs.len())
         .flat_map(|t| (0..segments).map(move |s| (t, s)))
         .collect();
-    let partials: Vec<Vec<f64>> = tasks
+    // The f32 kernel runs first and the range check rides along: the diagonal tile pairs' tasks
+    // cover every voxel of every frame once, and scan each block while it is in L2 for the
+    // micro-tiles anyway (a separate pass over memory cost D about 1.1× on 2 threads). Should a
+    // value exceed the f32 kernel's range, its sums are dropped and D is computed in f64.
+    let partials: Vec<(Vec<f64>, u32)> = tasks
         .par_iter()
         .map_init(Vec::new, |wide, &(t, s)| {
             let (bi, bj) = tile_pairs[t];
@@ -103,12 +104,16 @@ pub fn distance_matrix(frames: &[&[f32]]) -> Vec<f64> {
                 range: lo..hi,
                 tail,
                 wide,
+                scan: bi == bj,
             })
         })
         .collect();
+    if !partials.iter().all(|&(_, bits)| fits_f32_bits(bits)) {
+        return distance_matrix_wide(frames);
+    }
 
     // Combine in task order (deterministic), upper triangle only, then mirror.
-    for (&(t, _), part) in tasks.iter().zip(&partials) {
+    for (&(t, _), (part, _)) in tasks.iter().zip(&partials) {
         let (bi, bj) = tile_pairs[t];
         for (ti, row) in part.chunks_exact(TILE).enumerate() {
             let i = bi * TILE + ti;
@@ -208,8 +213,41 @@ fn check_lengths(frames: &[&[f32]]) -> usize {
 /// Whether a frame's values all suit the f32 kernel (magnitude at most [`F32_KERNEL_MAX`]); a
 /// sequence with any frame that does not is computed in f64 ([`distance_matrix_wide`]). A
 /// global scan quantity: a staged bake collects it frame by frame for [`DistancePlan::new`].
+///
+/// Runs on the run-time ISA at memory speed: a scalar short-circuiting `all` took D about 1.4×
+/// as long as D's arithmetic itself on one thread (measured, 64 frames of 128³).
 pub fn fits_f32_kernel(frame: &[f32]) -> bool {
-    frame.iter().all(|v| v.abs() <= F32_KERNEL_MAX)
+    cloudloop_isa::dispatch(FitsF32(frame))
+}
+
+/// [`fits_f32_kernel`] as a [`cloudloop_isa::Kernel`]: [`magnitude_bits`] per chunk, stopping at
+/// the first chunk that fails.
+struct FitsF32<'a>(&'a [f32]);
+
+impl cloudloop_isa::Kernel for FitsF32<'_> {
+    type Output = bool;
+    #[inline(always)]
+    fn run(self) -> bool {
+        self.0
+            .chunks(1 << 14)
+            .all(|chunk| fits_f32_bits(magnitude_bits(chunk)))
+    }
+}
+
+/// The largest magnitude of `values` as IEEE bits (0 for none): an integer max that vectorises.
+/// NaN's bits exceed infinity's, which exceed every finite value's, so NaN and ±∞ compare as
+/// larger than any limit.
+#[inline(always)]
+fn magnitude_bits(values: &[f32]) -> u32 {
+    const MAGNITUDE: u32 = 0x7fff_ffff;
+    values
+        .iter()
+        .fold(0u32, |m, v| m.max(v.to_bits() & MAGNITUDE))
+}
+
+/// Whether a [`magnitude_bits`] result is within the f32 kernel's range ([`F32_KERNEL_MAX`]).
+fn fits_f32_bits(bits: u32) -> bool {
+    bits <= F32_KERNEL_MAX.to_bits()
 }
 
 /// The voxel segments of [`distance_matrix`] for `tile_pairs` tile pairs of `voxels`-voxel
@@ -329,7 +367,9 @@ pub fn distance_block(plan: &DistancePlan, rows: &[&[f32]], cols: Option<&[&[f32
                 range: lo..hi,
                 tail,
                 wide,
+                scan: false,
             })
+            .0
         })
         .collect();
     // Combine in segment order per pair, as distance_matrix does.
@@ -352,6 +392,7 @@ pub fn distance_block(plan: &DistancePlan, rows: &[&[f32]], cols: Option<&[&[f32
 /// same range or `rows` entirely before `cols`) over the vector-kernel voxel range `range`
 /// (multiples of SUB) plus the scalar voxel range `tail`. Returns TILE×TILE sums, pair (i, j) at
 /// (i − rows.start)·TILE + j − cols.start; entries with i ≥ j or outside the ranges are zero.
+/// With `scan`, also the [`magnitude_bits`] of the `rows` frames over both voxel ranges (else 0).
 ///
 /// A [`cloudloop_isa::Kernel`]: compiled for every ISA (the micro-kernel is inlined into it), the
 /// same operations in the same order on each, so D is bit-identical on every path.
@@ -365,37 +406,32 @@ struct TilePartial<'a> {
     /// fresh 256 KiB buffer per task came from a fresh memory map, and its page faults, zeroing
     /// and unmapping (a TLB shootdown of the other cores) cost D about 1.1-1.2× (measured).
     wide: &'a mut Vec<f64>,
+    /// Scan the `rows` frames' values for the f32 kernel's range as the blocks go by.
+    scan: bool,
 }
 
 impl cloudloop_isa::Kernel for TilePartial<'_> {
-    type Output = Vec<f64>;
+    type Output = (Vec<f64>, u32);
     #[inline(always)]
-    fn run(self) -> Vec<f64> {
-        let TilePartial {
-            frames,
-            rows,
-            cols,
-            range,
-            tail,
-            wide,
-        } = self;
-        tile_partial(frames, rows, cols, range, tail, wide)
+    fn run(self) -> (Vec<f64>, u32) {
+        tile_partial(self)
     }
 }
 
 #[inline(always)]
-fn tile_partial(
-    frames: &[&[f32]],
-    rows: std::ops::Range<usize>,
-    cols: std::ops::Range<usize>,
-    range: std::ops::Range<usize>,
-    tail: std::ops::Range<usize>,
-    wide: &mut Vec<f64>,
-) -> Vec<f64> {
+fn tile_partial(task: TilePartial<'_>) -> (Vec<f64>, u32) {
+    let TilePartial {
+        frames,
+        rows,
+        cols,
+        range,
+        tail,
+        wide,
+        scan,
+    } = task;
     debug_assert!(rows.len() <= TILE && cols.len() <= TILE);
     let diagonal = rows == cols;
-    let rows: Vec<usize> = rows.collect();
-    let cols: Vec<usize> = cols.collect();
+    let mut bits = 0u32;
     // Per pair, F64_LANES f64 lanes summed over the blocks (pair p's lanes at p·F64_LANES..);
     // reduced to one value per pair below, in lane order.
     wide.clear();
@@ -404,16 +440,23 @@ fn tile_partial(
     let mut start = range.start;
     while start < range.end {
         let end = (start + BLOCK).min(range.end);
+        if scan {
+            for i in rows.clone() {
+                bits = bits.max(magnitude_bits(&frames[i][start..end]));
+            }
+        }
         for iq in (0..rows.len()).step_by(MR) {
             // Pad a partial micro-tile by repeating the last valid frame; padded results are dropped.
-            let ri: [usize; MR] = std::array::from_fn(|k| rows[(iq + k).min(rows.len() - 1)]);
+            let ri: [usize; MR] =
+                std::array::from_fn(|k| rows.start + (iq + k).min(rows.len() - 1));
             let a: [&[f32]; MR] = std::array::from_fn(|k| &frames[ri[k]][start..end]);
             for jp in (0..cols.len()).step_by(NR) {
                 // On a diagonal tile, skip micro-tiles without any pair i < j.
                 if diagonal && jp + NR - 1 <= iq {
                     continue;
                 }
-                let cj: [usize; NR] = std::array::from_fn(|k| cols[(jp + k).min(cols.len() - 1)]);
+                let cj: [usize; NR] =
+                    std::array::from_fn(|k| cols.start + (jp + k).min(cols.len() - 1));
                 let b: [&[f32]; NR] = std::array::from_fn(|k| &frames[cj[k]][start..end]);
                 let sums = micro_kernel(a, b);
                 // Every slot of the micro-tile, padded ones included (finite, dropped below).
@@ -430,8 +473,8 @@ fn tile_partial(
     }
 
     let mut out = vec![0.0f64; TILE * TILE];
-    for (ti, &i) in rows.iter().enumerate() {
-        for (tj, &j) in cols.iter().enumerate() {
+    for (ti, i) in rows.clone().enumerate() {
+        for (tj, j) in cols.clone().enumerate() {
             if i < j {
                 let p = ti * TILE + tj;
                 out[p] = wide[p * F64_LANES..(p + 1) * F64_LANES].iter().sum();
@@ -440,8 +483,13 @@ fn tile_partial(
     }
 
     if !tail.is_empty() {
-        for (ti, &i) in rows.iter().enumerate() {
-            for (tj, &j) in cols.iter().enumerate() {
+        if scan {
+            for i in rows.clone() {
+                bits = bits.max(magnitude_bits(&frames[i][tail.clone()]));
+            }
+        }
+        for (ti, i) in rows.clone().enumerate() {
+            for (tj, j) in cols.clone().enumerate() {
                 if i < j {
                     let mut sum = 0.0f64;
                     for (&x, &y) in frames[i][tail.clone()].iter().zip(&frames[j][tail.clone()]) {
@@ -453,7 +501,7 @@ fn tile_partial(
             }
         }
     }
-    out
+    (out, bits)
 }
 
 /// Splits a sub-block of SUB voxels into TERMS lane rows of LANES voxels.
@@ -545,6 +593,68 @@ fn flush(w: &mut [f64; F64_LANES], c: &mut [f32; LANES]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fits_f32_kernel_takes_exactly_the_values_up_to_the_limit_on_every_isa() {
+        let above = f32::from_bits(F32_KERNEL_MAX.to_bits() + 1);
+        let cases: [(f32, bool); 9] = [
+            (0.0, true),
+            (-0.0, true),
+            (F32_KERNEL_MAX, true),
+            (-F32_KERNEL_MAX, true),
+            (above, false),
+            (-above, false),
+            (f32::INFINITY, false),
+            (f32::NEG_INFINITY, false),
+            (f32::NAN, false),
+        ];
+        for isa in cloudloop_isa::Isa::available() {
+            assert!(cloudloop_isa::with_isa(isa, || fits_f32_kernel(&[])));
+            for (value, fits) in cases {
+                // In the first chunk, in a later one, and last of an odd-length frame.
+                for (len, at) in [(100, 37), (40_000, 35_000), (16_385, 16_384)] {
+                    let mut frame = vec![0.5f32; len];
+                    frame[at] = value;
+                    let got = cloudloop_isa::with_isa(isa, || fits_f32_kernel(&frame));
+                    assert_eq!(got, fits, "{isa}: {value} at {at} of {len}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_value_out_of_range_anywhere_sends_the_matrix_to_f64() {
+        // Two tiles of frames, two voxel segments and a scalar tail: the range check rides on
+        // the diagonal tile pairs' tasks, which must see every voxel of every frame.
+        let (n, voxels) = (TILE + 6, 2 * MIN_SEGMENT + 37);
+        let frames = random_frames(n, voxels, 11);
+        let (_, bounds) = segment_bounds(3, voxels);
+        assert!(bounds.len() >= 2, "{bounds:?}");
+        let above = f32::from_bits(F32_KERNEL_MAX.to_bits() + 1);
+        let places = [
+            (0, 0),
+            (TILE - 1, bounds[1].0 - 1),
+            (TILE, bounds[1].0),
+            (n - 1, voxels - 1),
+            (n - 1, bounds.last().unwrap().1),
+        ];
+        for (frame, voxel) in places {
+            for value in [above, -above, f32::NAN] {
+                let mut frames = frames.clone();
+                frames[frame][voxel] = value;
+                let r = refs(&frames);
+                let want = distance_matrix_wide(&r);
+                for isa in cloudloop_isa::Isa::available() {
+                    let got = cloudloop_isa::with_isa(isa, || distance_matrix(&r));
+                    let same = got
+                        .iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "{isa}: {value} in frame {frame} at voxel {voxel}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn huge_values_do_not_overflow() {
