@@ -148,7 +148,9 @@ pub struct Peak {
     pub threads: usize,
 }
 
-/// Measure `kernel` on one thread and on every usable CPU (best of a few ~0.1-0.2 s runs).
+/// Measure `kernel` on one thread and on every usable CPU (best of at least 6 ~0.1-0.2 s runs
+/// and 1 s each: on a VM the 2-thread figure of a best of 3 varied 157-182 GFLOP/s from run to
+/// run, and a peak measured low flatters every share of it).
 pub fn measure_peak(kernel: PeakKernel, seconds: f64) -> Peak {
     // Calibrate the iteration count to ~`seconds` per run.
     let mut iters = 1u64 << 16;
@@ -161,11 +163,11 @@ pub fn measure_peak(kernel: PeakKernel, seconds: f64) -> Peak {
         iters *= 4;
     }
     let flops = kernel.flops_per_iter() * iters as f64;
-    let single = best_of(3, Duration::ZERO, || {
+    let single = best_of(6, Duration::from_secs(1), || {
         black_box(kernel.run(black_box(iters)));
     });
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let all = best_of(3, Duration::ZERO, || {
+    let all = best_of(6, Duration::from_secs(1), || {
         std::thread::scope(|s| {
             for _ in 0..threads {
                 s.spawn(|| black_box(kernel.run(black_box(iters))));

@@ -73,8 +73,9 @@ impl Ctx {
             let Some(p) = self.lim.peaks[isa as usize] else {
                 continue;
             };
+            // At least 1 s of runs, like the peaks it is compared with (limits::measure_peak).
             let t = with_isa(isa, || {
-                best_of(self.cfg.distance_reps, Duration::ZERO, || {
+                best_of(self.cfg.distance_reps, Duration::from_secs(1), || {
                     black_box(distance::distance_matrix(black_box(&refs)));
                 })
             });
@@ -118,7 +119,7 @@ impl Ctx {
             }
         }
         if let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(1).build() {
-            let t1 = best_of(1, Duration::ZERO, || {
+            let t1 = best_of(1, Duration::from_secs(1), || {
                 black_box(pool.install(|| distance::distance_matrix(black_box(&refs))));
             });
             let g1 = flops / t1 / 1e9;
