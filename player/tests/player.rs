@@ -163,6 +163,60 @@ fn zstd_and_raw_packages_play_identically() {
     }
 }
 
+#[test]
+fn blended_planes_are_handed_over_and_the_stream_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    for codec in [Codec::Raw, Codec::Zstd] {
+        let path = dir.path().join(format!("{codec:?}.cloudloop"));
+        common::write(
+            &path,
+            &Opts {
+                codec,
+                ..Opts::default()
+            },
+        );
+        for threads in [1, 2] {
+            let opts = options(5, BlendMode::Linear, threads);
+            let mut plain = Player::open_with(&path, opts).unwrap();
+            let mut taker = Player::open_with(&path, opts).unwrap();
+            let mut spare = Vec::new();
+            assert!(!taker.take_blended(0, &mut spare), "no frame yet");
+            let (mut taken, mut fades) = (Vec::new(), 0);
+            for _ in 0..200 {
+                let want = plain.next_frame().unwrap();
+                let (spec, density, attenuation) = {
+                    let f = taker.next_frame().unwrap();
+                    (f.spec, f.density.to_vec(), f.attenuation.to_vec())
+                };
+                assert_eq!(
+                    (spec, &density[..], &attenuation[..]),
+                    (want.spec, want.density, want.attenuation)
+                );
+                for (slot, shown) in [(0, density), (1, attenuation)] {
+                    // A later crossfade is blended into the buffer given in exchange: one of
+                    // the right length from the frame before last, or an empty one.
+                    let mut buf = if taken.len() > 2 {
+                        taken.remove(0)
+                    } else {
+                        Vec::new()
+                    };
+                    let took = taker.take_blended(slot, &mut buf);
+                    assert_eq!(took, spec.is_crossfade(), "{codec:?} {spec:?} slot {slot}");
+                    if took {
+                        assert_eq!(buf, shown, "the plane handed over is the one shown");
+                        assert!(!taker.take_blended(slot, &mut spare), "taken twice");
+                        taken.push(buf);
+                    }
+                }
+                assert!(!taker.take_blended(2, &mut spare), "no skylight channel");
+                fades += usize::from(spec.is_crossfade());
+            }
+            assert!(fades > 20, "{fades} crossfades");
+            assert!(spare.is_empty());
+        }
+    }
+}
+
 fn pz_clone(path: &std::path::Path) -> Package {
     Package::open(path).unwrap()
 }

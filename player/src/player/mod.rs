@@ -52,7 +52,7 @@ use crate::error::PlayerError;
 use crate::schedule::{FrameSpec, Schedule, ScheduleError};
 use pool::{Engine, Pool};
 pub use produce::SourcePlane;
-use produce::{Place, Work};
+use produce::{Place, Work, SLOTS};
 
 /// How a [`Player`] plays.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -225,6 +225,9 @@ pub struct Player {
     stats: PlayerStats,
     channels: [ChannelInfo; 2],
     dims: [usize; 3],
+    /// Which slots of the last frame are in the player's own output buffers (blended), and not
+    /// yet taken by [`Player::take_blended`].
+    blended: [bool; SLOTS],
 }
 
 impl Player {
@@ -303,6 +306,7 @@ impl Player {
             stats: PlayerStats::default(),
             channels,
             dims,
+            blended: [false; SLOTS],
         })
     }
 
@@ -310,6 +314,7 @@ impl Player {
     /// returned for that frame; the schedule has moved on, so the next call tries the next one.
     pub fn next_frame(&mut self) -> Result<FrameView<'_>, PlayerError> {
         let spec = self.schedule.next_spec();
+        self.blended = [false; SLOTS];
         self.pkg.check_unchanged()?;
         let places = self.engine.produce(spec)?;
         self.stats.frames += 1;
@@ -321,6 +326,9 @@ impl Player {
             reason: "frame buffers lost".into(),
         };
         let work = self.engine.work().ok_or_else(lost)?;
+        self.blended = std::array::from_fn(|slot| {
+            places[slot] == Place::Out && (slot < 2 || work.channels[2].is_some())
+        });
         // Slot `slot` holds package channel `c` (slot = c for density and attenuation).
         let plane_at = |slot: usize, c: usize, place: Place| match place {
             Place::Map(f) => self.pkg.plane_bytes(f as usize, c),
@@ -344,6 +352,25 @@ impl Player {
             self.dims,
             self.pkg.path(),
         ))
+    }
+
+    /// Hands over plane `slot` (0 density, 1 attenuation, 2 skylight) of the last frame without
+    /// a copy, when the player blended it into its own buffer — every plane of a crossfade
+    /// frame: swaps that buffer with `buf` and returns true. The player blends a later
+    /// crossfade into `buf` (resizing it if needed: give it a buffer of the plane's length to
+    /// spare an allocation). Returns false and leaves `buf` alone for a plane in the map or a
+    /// decode buffer, one already taken, or when there was no frame. For embedders whose frames
+    /// outlive the next call (the Python module): taking beats copying the planes.
+    pub fn take_blended(&mut self, slot: usize, buf: &mut Vec<u8>) -> bool {
+        if !self.blended.get(slot).copied().unwrap_or(false) {
+            return false;
+        }
+        let Some(work) = self.engine.work_mut() else {
+            return false;
+        };
+        std::mem::swap(&mut work.out[slot], buf);
+        self.blended[slot] = false;
+        true
     }
 
     pub fn package(&self) -> &Package {

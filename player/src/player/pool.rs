@@ -32,6 +32,12 @@ impl Engine {
             Engine::Pool(p) => p.work.as_deref(),
         }
     }
+    pub(super) fn work_mut(&mut self) -> Option<&mut Work> {
+        match self {
+            Engine::Inline(w) => Some(w),
+            Engine::Pool(p) => p.work.as_deref_mut(),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

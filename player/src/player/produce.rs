@@ -14,7 +14,7 @@ use crate::error::PlayerError;
 use crate::schedule::FrameSpec;
 
 /// Where a produced plane lives.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Place {
     /// Zero-copy in the package map, frame f.
     Map(u32),
