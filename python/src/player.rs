@@ -27,30 +27,38 @@ impl Player {
     }
 }
 
-/// Plane buffers of dropped frames, reused for the copies of later ones: a fresh multi-MiB
-/// allocation per frame costs its page faults every time (they doubled the per-frame cost of
-/// zstd frames at 128^3 in `make bench`).
+/// Plane buffers of dropped frames, reused for the copies of later ones and handed to the player
+/// in exchange for the blended planes it gives up: a fresh multi-MiB allocation per frame costs
+/// its page faults every time (they doubled the per-frame cost of zstd frames at 128^3 in `make
+/// bench`).
 #[derive(Default)]
-struct Spare(Mutex<Vec<Box<[u8]>>>);
+struct Spare(Mutex<Vec<Vec<u8>>>);
 
 /// Buffers kept: two planes of a few frames alive at once.
 const SPARE_BUFFERS: usize = 8;
 
 impl Spare {
-    fn copy_of(&self, bytes: &[u8]) -> Box<[u8]> {
-        let reused = self.0.lock().ok().and_then(|mut v| {
-            let i = v.iter().position(|b| b.len() == bytes.len())?;
-            Some(v.swap_remove(i))
-        });
-        match reused {
-            Some(mut b) => {
-                b.copy_from_slice(bytes);
-                b
-            }
-            None => bytes.into(),
-        }
+    /// A kept buffer of `len` bytes, or an empty one.
+    fn take(&self, len: usize) -> Vec<u8> {
+        self.0
+            .lock()
+            .ok()
+            .and_then(|mut v| {
+                let i = v.iter().position(|b| b.len() == len)?;
+                Some(v.swap_remove(i))
+            })
+            .unwrap_or_default()
     }
-    fn give_back(&self, b: Box<[u8]>) {
+    fn copy_of(&self, bytes: &[u8]) -> Vec<u8> {
+        let mut b = self.take(bytes.len());
+        if b.len() == bytes.len() {
+            b.copy_from_slice(bytes);
+        } else {
+            b.extend_from_slice(bytes);
+        }
+        b
+    }
+    fn give_back(&self, b: Vec<u8>) {
         if let Ok(mut v) = self.0.lock() {
             if v.len() < SPARE_BUFFERS {
                 v.push(b);
@@ -63,8 +71,17 @@ impl Spare {
 enum Plane {
     /// Zero-copy in the package's map: source frame f (a raw package, an unblended frame).
     Map(usize),
-    /// The frame's own copy (decoded zstd, or a crossfade blended in the player's buffers).
-    Owned(Box<[u8]>),
+    /// The frame's own buffer: a copy of a decoded zstd plane, or a crossfade's blended plane
+    /// taken over from the player (`Player::take_blended`, no copy).
+    Owned(Vec<u8>),
+}
+
+/// A plane of the frame being made, before the player's frame view is released.
+enum Pending {
+    Map(usize),
+    Copy(Vec<u8>),
+    /// A blended plane of this many bytes, to take from the player.
+    Take(usize),
 }
 
 /// One output frame. Its quantized planes are read-only views (`raw_density`,
@@ -227,34 +244,58 @@ impl Player {
         let spare = &self.spare;
         let made = py.detach(|| {
             let pkg = player.shared_package().clone();
+            let sky = pkg.meta().channel_index(ChannelKind::Skylight);
             let f = player.next_frame()?;
+            let blended = f.spec.is_crossfade();
+            // A plane in the map is viewed there; a crossfade's blended planes are taken over from
+            // the player below, without a copy; a decoded plane is copied.
             let plane = |c: usize, bytes: &[u8]| {
-                let in_map = f.spec.b.is_none()
+                let in_map = !blended
                     && pkg
                         .plane_bytes(f.spec.a as usize, c)
                         .is_some_and(|m| std::ptr::eq(m.as_ptr(), bytes.as_ptr()));
                 if in_map {
-                    Plane::Map(f.spec.a as usize)
+                    Pending::Map(f.spec.a as usize)
+                } else if blended {
+                    Pending::Take(bytes.len())
                 } else {
-                    Plane::Owned(spare.copy_of(bytes))
+                    Pending::Copy(spare.copy_of(bytes))
                 }
             };
-            let sky = pkg.meta().channel_index(ChannelKind::Skylight);
             let third = match (sky, f.skylight) {
                 (Some(c), Some(bytes)) => plane(c, bytes),
-                _ => Plane::Map(0),
+                _ => Pending::Map(0),
             };
-            let planes = [plane(0, f.density), plane(1, f.attenuation), third];
-            Ok::<_, cloudloop_player::PlayerError>(Frame {
-                spec: f.spec,
+            let pending = [plane(0, f.density), plane(1, f.attenuation), third];
+            let (spec, dims) = (f.spec, f.dims);
+            let channels = [
+                f.density_channel,
+                f.attenuation_channel,
+                f.skylight_channel.unwrap_or(f.attenuation_channel),
+            ];
+            let mut planes = [Plane::Map(0), Plane::Map(0), Plane::Map(0)];
+            for (slot, (p, out)) in pending.into_iter().zip(&mut planes).enumerate() {
+                *out = match p {
+                    Pending::Map(f) => Plane::Map(f),
+                    Pending::Copy(b) => Plane::Owned(b),
+                    Pending::Take(len) => {
+                        let mut b = spare.take(len);
+                        if !player.take_blended(slot, &mut b) {
+                            return Err(cloudloop_player::PlayerError::Stopped {
+                                path: pkg.path().to_path_buf(),
+                                reason: format!("frame {}: blended plane {slot} lost", spec.frame),
+                            });
+                        }
+                        Plane::Owned(b)
+                    }
+                };
+            }
+            Ok(Frame {
+                spec,
                 planes,
                 sky,
-                channels: [
-                    f.density_channel,
-                    f.attenuation_channel,
-                    f.skylight_channel.unwrap_or(f.attenuation_channel),
-                ],
-                dims: f.dims,
+                channels,
+                dims,
                 pkg,
                 spare: spare.clone(),
             })
