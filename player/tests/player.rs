@@ -163,11 +163,10 @@ fn zstd_and_raw_packages_play_identically() {
     }
 }
 
-#[test]
-fn blended_planes_are_handed_over_and_the_stream_is_unchanged() {
-    let dir = tempfile::tempdir().unwrap();
-    for codec in [Codec::Raw, Codec::Zstd] {
-        let path = dir.path().join(format!("{codec:?}.cloudloop"));
+/// The default test package in `dir`, once raw and once zstd.
+fn package_per_codec(dir: &std::path::Path) -> [(Codec, std::path::PathBuf); 2] {
+    [Codec::Raw, Codec::Zstd].map(|codec| {
+        let path = dir.join(format!("{codec:?}.cloudloop"));
         common::write(
             &path,
             &Opts {
@@ -175,6 +174,14 @@ fn blended_planes_are_handed_over_and_the_stream_is_unchanged() {
                 ..Opts::default()
             },
         );
+        (codec, path)
+    })
+}
+
+#[test]
+fn blended_planes_are_handed_over_and_the_stream_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    for (codec, path) in package_per_codec(dir.path()) {
         for threads in [1, 2] {
             let opts = options(5, BlendMode::Linear, threads);
             let mut plain = Player::open_with(&path, opts).unwrap();
@@ -267,15 +274,7 @@ fn flip(path: &std::path::Path, at: u64) {
 #[test]
 fn damaged_chunks_are_reported_with_their_place() {
     let dir = tempfile::tempdir().unwrap();
-    for codec in [Codec::Raw, Codec::Zstd] {
-        let path = dir.path().join(format!("{codec:?}.cloudloop"));
-        common::write(
-            &path,
-            &Opts {
-                codec,
-                ..Opts::default()
-            },
-        );
+    for (codec, path) in package_per_codec(dir.path()) {
         // Damage frame 12's attenuation chunk 1.
         flip(&path, chunk_offset(&path, 12, 1, 1) + 3);
         let mut p = Player::open_with(&path, options(9, BlendMode::Linear, 2)).unwrap();
