@@ -105,18 +105,22 @@ pub(super) fn sweep_band(
         X_BLOCK.min(geo.n_a)
     };
     let rows = v1 - v0;
-    // Zero-padded copies of `block` slices, layout [padded row][slice in block][padded column].
+    // Zero-padded copies of the `block` slices being swept and the slice before them (the
+    // midpoint samples need slices k-1 and k): a ring of `block + 1` slots, slice k in slot
+    // k mod (block + 1), layout [padded row][slot][padded column]. Before the first slice the
+    // ring holds zeros (the ghost slice).
     let pw = n_u + 2 * PAD;
-    let mut src = vec![0.0f32; (n_v + 2 * PAD) * block * pw];
+    let slots = block + 1;
+    let mut src = vec![0.0f32; (n_v + 2 * PAD) * slots * pw];
     let mut out_block = vec![0.0f32; if block > 1 { rows * block * n_u } else { 0 }];
-    // Ray state G = τ_ray(k) + K·ℓ/6·ρ(k) + K·ℓ/3·ρ_k(k+½) (the slice-k terms of the next Simpson
-    // step), one lattice row per ray row, phase-major within a row (see Lattice).
+    // Ray state G = τ_ray(k) + K·ℓ/6·ρ(k) (the slice-k term of the next Simpson step), one
+    // lattice row per ray row, phase-major within a row (see Lattice).
     let g_row = lu.row_len();
     let mut g = vec![0.0f32; lv.width * g_row];
     // The τ of the last four window rows advanced, each [phase][Q].
     let nq = n_u + 3;
     let mut ring = vec![0.0f32; 4 * ru * nq];
-    let mut blend = vec![0.0f32; 3 * pw];
+    let mut blend = vec![0.0f32; 2 * pw];
     let mut scratch = vec![0.0f32; 3 * ru * nq];
     let (mid, end) = (geo.simpson_mid, geo.simpson_end);
     let slice_of = |k: usize| if geo.sun_positive { geo.n_a - 1 - k } else { k };
@@ -140,19 +144,21 @@ pub(super) fn sweep_band(
                 }
             }
             let first = slice_of(k).min(slice_of(k + count - 1));
+            // Slots of slices k..k + count in the order of `first`.
+            let slot = |bi: usize| (k + bi) % slots * pw;
             for pr in lo..hi.max(lo) {
                 let v = pr - PAD;
-                let row = &mut src[pr * block * pw..][..block * pw];
+                let row = &mut src[pr * slots * pw..][..slots * pw];
                 if block == 1 {
                     let from = c * geo.stride_a + v * geo.stride_v;
-                    row[PAD..PAD + n_u].copy_from_slice(&density[from..from + n_u]);
+                    row[slot(0) + PAD..][..n_u].copy_from_slice(&density[from..from + n_u]);
                 } else {
                     // Dominant x: u = y, v = z; slices first..first+count are contiguous in x.
                     for u in 0..n_u {
                         let line = &density[nx * (u + ny * v) + first..][..count];
                         for (i, &d) in line.iter().enumerate() {
                             let bi = slice_of(k).abs_diff(first + i);
-                            row[bi * pw + PAD + u] = d;
+                            row[slot(bi) + PAD + u] = d;
                         }
                     }
                 }
@@ -165,19 +171,29 @@ pub(super) fn sweep_band(
         let (cu, cv) = (catmull_rom(1.0 - lu.frac(k)), catmull_rom(1.0 - lv.frac(k)));
         let (j0, j1) = band_rows(geo, k, v0, v1);
         for j in j0..j1 {
-            // Window row j = Q·R + p: per sample kind, its two slice rows.
+            // Window row j = Q·R + p: per sample kind, its two slice rows (at the midpoint, of
+            // slices k-1 and k).
             let (q, p) = (j / rv, j % rv);
-            let slice_row = |r: usize| &src[(r * block + b) * pw..][..pw];
-            let taps = std::array::from_fn(|kind| {
-                let (r, fr) = tv[kind][p];
-                (slice_row(q + r), slice_row(q + r + 1), fr)
-            });
+            let slice_row = |r: usize, k: usize| &src[(r * slots + k % slots) * pw..][..pw];
+            let ((rm, fm), (rn, fr)) = (tv[0][p], tv[1][p]);
+            let prev = k + slots - 1;
+            let mid_rows = (
+                [
+                    slice_row(q + rm, prev),
+                    slice_row(q + rm, k),
+                    slice_row(q + rm + 1, prev),
+                    slice_row(q + rm + 1, k),
+                ],
+                fm,
+            );
+            let now_rows = (slice_row(q + rn, k), slice_row(q + rn + 1, k), fr);
             let t = &mut ring[(j % 4) * ru * nq..][..ru * nq];
             cloudloop_isa::dispatch(AdvanceRow {
                 g: &mut g[(g_start + j) * g_row..][..g_row],
                 t,
                 blend: &mut blend,
-                rows: taps,
+                mid_rows,
+                now_rows,
                 pw,
                 nq,
                 wq: lu.phase_len(),

@@ -17,7 +17,8 @@ use super::{check_arrays, unit_sun};
 /// `τ_ray(k) = τ_ray(k-1) + K·ℓ/6·(ρ(k-1) + 4·ρ(k-½) + ρ(k))`,
 ///
 /// with `ρ` sampled exactly (bilinear in a slice is trilinear in the volume, zero outside the index
-/// range; at the midpoint it is the mean of both slices). Along a segment inside one trilinear
+/// range; at the midpoint it is the mean of both slices, so it is one bilinear sample of the sum
+/// of slices k-1 and k: two samples per ray and slice, not three). Along a segment inside one trilinear
 /// cell `ρ` is a cubic, which Simpson integrates exactly. Each voxel's `τ` is then interpolated
 /// from the 4×4 rays around it in its slice (Catmull-Rom, clamped to the four nearest rays, so
 /// `τ ≥ 0` and no overshoot at shadow edges). A ray carries its `τ` along itself, so interpolation
@@ -32,9 +33,10 @@ use super::{check_arrays, unit_sun};
 /// after its four ray rows (from a ring buffer in L1). The rays drifting across a band boundary
 /// are advanced by both bands; the result does not depend on the split (tested). The buffers
 /// are a few slices in size per band (the ray lattice at most ~4 slices for a diagonal sun),
-/// nothing is allocated per voxel. Cost ≈ 3·REFINE² = 48 bilinear samples per voxel: measured
-/// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 12.4
-/// ns/voxel, sweep + exp on avx512 16 ns/voxel, 60× a memcpy of the volume (BENCHMARKS.md).
+/// nothing is allocated per voxel. Cost ≈ 2·REFINE² = 32 bilinear samples per voxel: measured
+/// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 4.7
+/// ns/voxel, sweep + exp on avx512 5.0 ns/voxel, 40× a memcpy of the volume; its floor on that
+/// machine, at the FP pipes' full issue rate, is ≈ 13× (BENCHMARKS.md).
 ///
 /// Accuracy against the fine ray march ([`optical_depth_raymarch`], max |ΔL| in the tests): for
 /// axis-aligned and exactly diagonal suns the rays pass through the voxel centres and the result
@@ -165,13 +167,13 @@ impl Lattice {
         self.split(k as f64).1 as f32
     }
 
-    /// Tap tables at slice k for the samples at k - ½, k, k + ½. Window ray `m = Q·R + p` at
+    /// Tap tables at slice k for the samples at k - ½ and k. Window ray `m = Q·R + p` at
     /// fine coordinate `m - 2R + e` (`e = f_k - δ·d`) has coarse coordinate `Q - 2 + y`,
     /// `y = (p + e)/R ∈ [-½, 3/2)`; with `y = c + fr` its taps are the padded cells `Q + 1 + c`
     /// and `Q + 2 + c` (PAD = 3).
-    pub(super) fn taps(&self, k: usize) -> [Taps; 3] {
+    pub(super) fn taps(&self, k: usize) -> [Taps; 2] {
         let (i_k, _) = self.split(k as f64);
-        [-0.5, 0.0, 0.5].map(|delta| {
+        [-0.5, 0.0].map(|delta| {
             let (i, f) = self.split(k as f64 + delta);
             let e = (i - i_k) as f64 + f;
             std::array::from_fn(|p| {
@@ -197,7 +199,8 @@ pub(super) struct Sweep {
     pub(super) sun_positive: bool,
     pub(super) lattice_u: Lattice,
     pub(super) lattice_v: Lattice,
-    /// Simpson weights K·ℓ/3 (each half of the midpoint) and K·ℓ/6 (each end).
+    /// Simpson weights K·ℓ/3 (on the sum of both slices at the midpoint, i.e. 4·K·ℓ/6 on their
+    /// mean) and K·ℓ/6 (each end).
     pub(super) simpson_mid: f32,
     pub(super) simpson_end: f32,
 }
@@ -235,19 +238,21 @@ impl Sweep {
 }
 
 /// One window row's step ([`cloudloop_isa::Kernel`], compiled per ISA with the same operations):
-/// blend each sample kind's two slice rows `(lo, hi, fr)` vertically into `blend`, then
-/// [`advance_rays`].
+/// blend each sample kind's two slice rows vertically into `blend` (the midpoint's rows are the
+/// sums of slices k-1 and k: `mid = [lo k-1, lo k, hi k-1, hi k]` and its `fr`; the slice-k
+/// sample's `now = (lo, hi, fr)`), then [`advance_rays`].
 pub(super) struct AdvanceRow<'a> {
     pub(super) g: &'a mut [f32],
     pub(super) t: &'a mut [f32],
     pub(super) blend: &'a mut [f32],
-    pub(super) rows: [(&'a [f32], &'a [f32], f32); 3],
+    pub(super) mid_rows: ([&'a [f32]; 4], f32),
+    pub(super) now_rows: (&'a [f32], &'a [f32], f32),
     pub(super) pw: usize,
     pub(super) nq: usize,
     pub(super) wq: usize,
     pub(super) ru: usize,
     pub(super) su: usize,
-    pub(super) cols: &'a [Taps; 3],
+    pub(super) cols: &'a [Taps; 2],
     pub(super) mid: f32,
     pub(super) end: f32,
 }
@@ -260,7 +265,8 @@ impl cloudloop_isa::Kernel for AdvanceRow<'_> {
             g,
             t,
             blend,
-            rows,
+            mid_rows: ([pl, cl, ph, ch], fm),
+            now_rows: (lo, hi, fr),
             pw,
             nq,
             wq,
@@ -270,10 +276,13 @@ impl cloudloop_isa::Kernel for AdvanceRow<'_> {
             mid,
             end,
         } = self;
-        for (out, (lo, hi, fr)) in blend.chunks_exact_mut(pw).zip(rows) {
-            for ((o, &l), &h) in out.iter_mut().zip(lo).zip(hi) {
-                *o = l + fr * (h - l);
-            }
+        let (out_mid, out_now) = blend.split_at_mut(pw);
+        let (gm, gr) = (1.0 - fm, 1.0 - fr);
+        for ((((o, &pl), &cl), &ph), &ch) in out_mid.iter_mut().zip(pl).zip(cl).zip(ph).zip(ch) {
+            *o = gm * (pl + cl) + fm * (ph + ch);
+        }
+        for ((o, &l), &h) in out_now[..pw].iter_mut().zip(lo).zip(hi) {
+            *o = gr * l + fr * h;
         }
         advance_rays(g, t, blend, pw, nq, wq, ru, su, cols, mid, end);
     }
@@ -306,11 +315,12 @@ impl cloudloop_isa::Kernel for InterpolateRow<'_> {
     }
 }
 
-/// Advances one window row of rays by one slice. `blend` holds, per sample kind δ (k - ½, k,
-/// k + ½), the two slice rows around the samples blended vertically (`pw` values each); `cols[δ][p]`
-/// are the horizontal taps per phase. Window ray `Q·R + p` is lattice ray `ρ = Q·R + p + su`, stored
-/// in `g` at `(ρ mod R)·wq + ρ div R`; its τ goes to `t[p·nq + Q]`. Per ray:
-/// `τ = G + mid·ρ(k-½) + end·ρ(k)`, then `G = τ + end·ρ(k) + mid·ρ(k+½)`.
+/// Advances one window row of rays by one slice. `blend` holds, per sample kind δ (k - ½, then
+/// k), the slice rows around the samples blended vertically (`pw` values each; at k - ½ the sum of
+/// slices k-1 and k); `cols[δ][p]` are the horizontal taps per phase. Window ray `Q·R + p` is
+/// lattice ray `ρ = Q·R + p + su`, stored in `g` at `(ρ mod R)·wq + ρ div R`; its τ goes to
+/// `t[p·nq + Q]`. Per ray, with the ray state `G = τ(k-1) + end·ρ(k-1)`:
+/// `τ = G + mid·(ρ_{k-1} + ρ_k)(k-½) + end·ρ(k)`, then `G = τ + end·ρ(k)`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn advance_rays(
@@ -322,34 +332,34 @@ fn advance_rays(
     wq: usize,
     ru: usize,
     su: usize,
-    cols: &[Taps; 3],
+    cols: &[Taps; 2],
     mid: f32,
     end: f32,
 ) {
     for (p, t) in t.chunks_exact_mut(nq).enumerate() {
         let lattice = p + su;
         let g = &mut g[(lattice % ru) * wq + lattice / ru..][..nq];
-        // Per kind: the taps of ray Q are row[Q + c] and row[Q + c + 1].
-        let tap = |kind: usize| {
-            let (c, f) = cols[kind][p];
-            let row = &blend[kind * pw..][..pw];
-            (&row[c..][..nq], &row[c + 1..][..nq], f)
-        };
-        let ((b0, b1, fb), (n0, n1, fnow), (a0, a1, fa)) = (tap(0), tap(1), tap(2));
-        for (((((((g, t), &b0), &b1), &n0), &n1), &a0), &a1) in g
+        // Per kind: the taps of ray Q are row[Q + c] and row[Q + c + 1], their weights the
+        // kind's Simpson weight times (1 - f, f).
+        #[inline(always)]
+        fn tap(row: &[f32], (c, f): (usize, f32), w: f32, nq: usize) -> (&[f32], &[f32], f32, f32) {
+            (&row[c..][..nq], &row[c + 1..][..nq], w * (1.0 - f), w * f)
+        }
+        let (mid_row, now_row) = blend[..2 * pw].split_at(pw);
+        let (m0, m1, wm0, wm1) = tap(mid_row, cols[0][p], mid, nq);
+        let (n0, n1, wn0, wn1) = tap(now_row, cols[1][p], end, nq);
+        for (((((g, t), &m0), &m1), &n0), &n1) in g
             .iter_mut()
             .zip(t.iter_mut())
-            .zip(b0)
-            .zip(b1)
+            .zip(m0)
+            .zip(m1)
             .zip(n0)
             .zip(n1)
-            .zip(a0)
-            .zip(a1)
         {
-            let now = end * (n0 + fnow * (n1 - n0));
-            let tv = *g + mid * (b0 + fb * (b1 - b0)) + now;
+            let now = wn0 * n0 + wn1 * n1;
+            let tv = *g + (wm0 * m0 + wm1 * m1) + now;
             *t = tv;
-            *g = tv + now + mid * (a0 + fa * (a1 - a0));
+            *g = tv + now;
         }
     }
 }
@@ -393,8 +403,8 @@ fn interpolate_row(
         .zip(r3)
     {
         *c = (cv[0] * a + cv[1] * b) + (cv[2] * d + cv[3] * e);
-        *l = b.min(d);
-        *h = b.max(d);
+        *l = lesser(b, d);
+        *h = greater(b, d);
     }
     let n = out.len();
     // Window ray R(x + 2) + j is phase j mod R, Q = x + 2 + ⌊j / R⌋.
@@ -419,7 +429,28 @@ fn interpolate_row(
         let v = (cu[0] * c0 + cu[1] * c1) + (cu[2] * c2 + cu[3] * c3);
         // max-then-min, not `f32::clamp`: clamp asserts lo <= hi per element (always true here:
         // lo <= l1 <= h1 <= hi), and that panic branch kept LLVM from vectorising this loop.
-        let (lo, hi) = (l1.min(l2), h1.max(h2));
-        *o = v.max(lo).min(hi);
+        let (lo, hi) = (lesser(l1, l2), greater(h1, h2));
+        *o = lesser(greater(v, lo), hi);
+    }
+}
+
+/// `a < b ? a : b`: one `minps` on x86 (`f32::min`'s NaN rule costs a compare and a blend per
+/// call). τ is never NaN (finite density and K), and either form gives the same bits on every ISA.
+#[inline(always)]
+fn lesser(a: f32, b: f32) -> f32 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// `a > b ? a : b`: one `maxps` on x86 (see [`lesser`]).
+#[inline(always)]
+fn greater(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
     }
 }
