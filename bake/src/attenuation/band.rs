@@ -108,7 +108,9 @@ pub(super) fn sweep_band(
     // Zero-padded copies of the `block` slices being swept and the slice before them (the
     // midpoint samples need slices k-1 and k): a ring of `block + 1` slots, slice k in slot
     // k mod (block + 1), layout [padded row][slot][padded column]. Before the first slice the
-    // ring holds zeros (the ghost slice).
+    // ring holds zeros (the ghost slice). The rows read from slice k-1 were gathered with it:
+    // a band's window rows only shrink from slice to slice (`band_rows`), so the slice rows it
+    // samples at k are among those it sampled at k-1 (for x-blocks, the union over the block).
     let pw = n_u + 2 * PAD;
     let slots = block + 1;
     let mut src = vec![0.0f32; (n_v + 2 * PAD) * slots * pw];
@@ -144,7 +146,7 @@ pub(super) fn sweep_band(
                 }
             }
             let first = slice_of(k).min(slice_of(k + count - 1));
-            // Slots of slices k..k + count in the order of `first`.
+            // Offset of the slot of the slice swept at step k + bi.
             let slot = |bi: usize| (k + bi) % slots * pw;
             for pr in lo..hi.max(lo) {
                 let v = pr - PAD;
