@@ -35,8 +35,8 @@ use super::{check_arrays, unit_sun};
 /// are a few slices in size per band (the ray lattice at most ~4 slices for a diagonal sun),
 /// nothing is allocated per voxel. Cost ≈ 2·REFINE² = 32 bilinear samples per voxel: measured
 /// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 4.7
-/// ns/voxel, sweep + exp on avx512 5.0 ns/voxel, 40× a memcpy of the volume; its floor on that
-/// machine, at the FP pipes' full issue rate, is ≈ 13× (BENCHMARKS.md).
+/// ns/voxel, sweep + exp on avx512 5.0 ns/voxel, 35-40× a memcpy of the volume; 15× would need
+/// its FP add pipes busy 66-87% of the time, about 2-3× what it achieves (BENCHMARKS.md).
 ///
 /// Accuracy against the fine ray march ([`optical_depth_raymarch`], max |ΔL| in the tests): for
 /// axis-aligned and exactly diagonal suns the rays pass through the voxel centres and the result
