@@ -18,7 +18,7 @@
 
 use rayon::prelude::*;
 
-use super::sweep::{catmull_rom, AdvanceRow, InterpolateRow, Sweep, PAD, X_BLOCK};
+use super::sweep::{catmull_rom, AdvanceRow, InterpolateRow, Out, Sweep, PAD, X_BLOCK};
 
 /// Window rows `[j0, j1)` that the band of voxel rows `v0..v1` advances at slice `k`.
 fn band_rows(geo: &Sweep, k: usize, v0: usize, v1: usize) -> (usize, usize) {
@@ -90,6 +90,7 @@ pub(super) fn sweep_band(
     density: &[f32],
     dims: [usize; 3],
     geo: &Sweep,
+    what: Out,
     (v0, v1): (usize, usize),
     mut out: BandOut<'_>,
 ) {
@@ -231,6 +232,7 @@ pub(super) fn sweep_band(
                 scratch: &mut scratch,
                 nq,
                 ru,
+                what,
                 out: dst,
             });
         }
@@ -256,7 +258,7 @@ pub(super) fn sweep_band(
 
 /// Runs [`sweep_band`] over the bands of [`split`] in parallel, each writing its own part of
 /// `tau`.
-pub(super) fn sweep(density: &[f32], dims: [usize; 3], geo: &Sweep, tau: &mut [f32]) {
+pub(super) fn sweep(density: &[f32], dims: [usize; 3], geo: &Sweep, what: Out, tau: &mut [f32]) {
     let bands = split(geo, rayon::current_num_threads());
     let [nx, ny, _] = dims;
     let mut outs: Vec<BandOut<'_>> = Vec::with_capacity(bands.len());
@@ -287,7 +289,7 @@ pub(super) fn sweep(density: &[f32], dims: [usize; 3], geo: &Sweep, tau: &mut [f
     }
     outs.into_par_iter()
         .zip(bands)
-        .for_each(|(out, band)| sweep_band(density, dims, geo, band, out));
+        .for_each(|(out, band)| sweep_band(density, dims, geo, what, band, out));
 }
 
 #[cfg(test)]

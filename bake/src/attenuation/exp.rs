@@ -4,7 +4,8 @@
 /// `n = round(z·log₂e)`, `r = z - n·ln2` (ln 2 split in two parts, Cody-Waite, so `r` is accurate),
 /// `e^r` by its degree-7 Taylor polynomial (|r| ≤ 0.35), times `2^n` built from the exponent bits.
 /// Relative error < 5e-7; exactly 1 at `x = 0`; about 1e-38 instead of 0 beyond x ≈ 87.
-/// The same operations on every ISA (no FMA: Rust never contracts), so bit-identical results.
+/// The same operations on every ISA (no FMA: Rust never contracts), so bit-identical results;
+/// the sweep applies it to each voxel row inside its per-ISA kernel.
 #[inline(always)]
 pub(crate) fn exp_neg(x: f32) -> f32 {
     const MAGIC: f32 = 12_582_912.0; // 1.5·2^23: adding it rounds to an integer
@@ -22,17 +23,4 @@ pub(crate) fn exp_neg(x: f32) -> f32 {
                         + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
     let int = shifted.to_bits() as i32 - MAGIC.to_bits() as i32;
     p * f32::from_bits(((int + 127) << 23) as u32)
-}
-
-/// [`exp_neg`] in place over a slice, compiled for the run-time ISA ([`cloudloop_isa::dispatch`]).
-pub(crate) struct ExpNeg<'a>(pub(crate) &'a mut [f32]);
-
-impl cloudloop_isa::Kernel for ExpNeg<'_> {
-    type Output = ();
-    #[inline(always)]
-    fn run(self) {
-        for x in self.0.iter_mut() {
-            *x = exp_neg(*x);
-        }
-    }
 }

@@ -24,8 +24,6 @@
 //! normalised here), `extinction` is finite. Density is expected to be non-negative; negative
 //! values are integrated as they are.
 
-use rayon::prelude::*;
-
 mod band;
 mod exp;
 mod reference;
@@ -34,9 +32,9 @@ mod sweep;
 pub use reference::optical_depth_raymarch;
 pub use sweep::{optical_depth, optical_depth_refined, REFINE};
 
-/// Eq. 3: sun attenuation `L = exp(-τ)` at every voxel centre ([`optical_depth`] followed by the
-/// exponential, in place and in parallel; a vectorisable `exp`, relative error < 5e-7, exactly 1
-/// where τ = 0). Same arguments and preconditions as [`optical_depth`].
+/// Eq. 3: sun attenuation `L = exp(-τ)` at every voxel centre ([`optical_depth`], with the
+/// exponential applied to each voxel row as the sweep writes it: a vectorisable `exp`, relative
+/// error < 5e-7, exactly 1 where τ = 0). Same arguments and preconditions as [`optical_depth`].
 pub fn attenuation(
     density: &[f32],
     dims: [usize; 3],
@@ -44,9 +42,15 @@ pub fn attenuation(
     extinction: f32,
     l: &mut [f32],
 ) {
-    optical_depth(density, dims, sun, extinction, l);
-    l.par_chunks_mut(1 << 14)
-        .for_each(|chunk| cloudloop_isa::dispatch(exp::ExpNeg(chunk)));
+    sweep::run(
+        density,
+        dims,
+        sun,
+        extinction,
+        [REFINE; 2],
+        sweep::Out::Transmittance,
+        l,
+    );
 }
 
 pub(crate) fn check_arrays(what: &str, density: &[f32], dims: [usize; 3], out: &[f32]) -> usize {
@@ -82,6 +86,7 @@ mod tests {
     use super::exp::exp_neg;
     use super::*;
     use cloudloop_format::grid::sample_trilinear;
+    use rayon::prelude::*;
 
     fn idx(dims: [usize; 3], x: usize, y: usize, z: usize) -> usize {
         x + dims[0] * (y + dims[1] * z)

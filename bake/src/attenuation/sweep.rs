@@ -1,5 +1,6 @@
 //! Eq. 3, production kernel: the O(N) slice sweep of [`optical_depth`].
 
+use super::exp::exp_neg;
 use super::{check_arrays, unit_sun};
 
 /// Eq. 3, production kernel: optical depth `τ(p) = K ∫_0^∞ ρ(p + t s) dt` at every voxel centre,
@@ -72,7 +73,30 @@ pub fn optical_depth_refined(
     refine: [usize; 2],
     tau: &mut [f32],
 ) {
-    let n = check_arrays("optical_depth", density, dims, tau);
+    run(density, dims, sun, extinction, refine, Out::Depth, tau)
+}
+
+/// What the sweep writes per voxel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Out {
+    /// The optical depth τ.
+    Depth,
+    /// `exp(-τ)` ([`super::exp::exp_neg`]), applied to each voxel row as it is written, so
+    /// [`super::attenuation`] needs no second pass over the volume.
+    Transmittance,
+}
+
+/// [`optical_depth_refined`], writing `what` per voxel.
+pub(super) fn run(
+    density: &[f32],
+    dims: [usize; 3],
+    sun: [f32; 3],
+    extinction: f32,
+    refine: [usize; 2],
+    what: Out,
+    out: &mut [f32],
+) {
+    let n = check_arrays("optical_depth", density, dims, out);
     assert!(
         extinction.is_finite(),
         "optical_depth: extinction {extinction} is not finite"
@@ -82,7 +106,7 @@ pub fn optical_depth_refined(
         return;
     }
     let geo = Sweep::new(dims, s, extinction, refine);
-    super::band::sweep(density, dims, &geo, tau);
+    super::band::sweep(density, dims, &geo, what, out);
 }
 
 /// Ray lattice refinement of [`optical_depth`]: rays per voxel length along each in-slice axis.
@@ -288,7 +312,8 @@ impl cloudloop_isa::Kernel for AdvanceRow<'_> {
     }
 }
 
-/// [`interpolate_row`] as a [`cloudloop_isa::Kernel`].
+/// [`interpolate_row`] as a [`cloudloop_isa::Kernel`], then `exp(-τ)` over the row for
+/// [`Out::Transmittance`].
 pub(super) struct InterpolateRow<'a> {
     pub(super) rows: [&'a [f32]; 4],
     pub(super) cu: [f32; 4],
@@ -296,6 +321,7 @@ pub(super) struct InterpolateRow<'a> {
     pub(super) scratch: &'a mut [f32],
     pub(super) nq: usize,
     pub(super) ru: usize,
+    pub(super) what: Out,
     pub(super) out: &'a mut [f32],
 }
 
@@ -312,6 +338,11 @@ impl cloudloop_isa::Kernel for InterpolateRow<'_> {
             self.ru,
             self.out,
         );
+        if self.what == Out::Transmittance {
+            for x in self.out.iter_mut() {
+                *x = exp_neg(*x);
+            }
+        }
     }
 }
 
