@@ -177,7 +177,8 @@ pub(super) fn sweep_band(
             // Window row j = Q·R + p: per sample kind, its two slice rows (at the midpoint, of
             // slices k-1 and k).
             let (q, p) = (j / rv, j % rv);
-            let slice_row = |r: usize, k: usize| &src[(r * slots + k % slots) * pw..][..pw];
+            // Padded row r of the slice swept at step `step` (k - 1 as k + slots - 1: same slot).
+            let slice_row = |r: usize, step: usize| &src[(r * slots + step % slots) * pw..][..pw];
             let ((rm, fm), (rn, fr)) = (tv[0][p], tv[1][p]);
             let prev = k + slots - 1;
             let mid_rows = (

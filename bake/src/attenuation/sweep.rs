@@ -367,16 +367,16 @@ fn advance_rays(
     mid: f32,
     end: f32,
 ) {
+    // Per kind: the taps of ray Q are row[Q + c] and row[Q + c + 1], their weights the kind's
+    // Simpson weight times (1 - f, f).
+    #[inline(always)]
+    fn tap(row: &[f32], (c, f): (usize, f32), w: f32, nq: usize) -> (&[f32], &[f32], f32, f32) {
+        (&row[c..][..nq], &row[c + 1..][..nq], w * (1.0 - f), w * f)
+    }
+    let (mid_row, now_row) = blend[..2 * pw].split_at(pw);
     for (p, t) in t.chunks_exact_mut(nq).enumerate() {
         let lattice = p + su;
         let g = &mut g[(lattice % ru) * wq + lattice / ru..][..nq];
-        // Per kind: the taps of ray Q are row[Q + c] and row[Q + c + 1], their weights the
-        // kind's Simpson weight times (1 - f, f).
-        #[inline(always)]
-        fn tap(row: &[f32], (c, f): (usize, f32), w: f32, nq: usize) -> (&[f32], &[f32], f32, f32) {
-            (&row[c..][..nq], &row[c + 1..][..nq], w * (1.0 - f), w * f)
-        }
-        let (mid_row, now_row) = blend[..2 * pw].split_at(pw);
         let (m0, m1, wm0, wm1) = tap(mid_row, cols[0][p], mid, nq);
         let (n0, n1, wn0, wn1) = tap(now_row, cols[1][p], end, nq);
         for (((((g, t), &m0), &m1), &n0), &n1) in g
