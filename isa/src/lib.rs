@@ -13,8 +13,9 @@
 //! `#[target_feature]` function per ISA, so LLVM inlines the body there and vectorises it for
 //! that ISA (the technique of the `pulp` crate; `multiversion` does the same per function, but has
 //! no way to force a path, which the bit-identity tests and the benchmark need). The `unsafe` of
-//! this crate is those three calls, in [`run_on`]: calling a `#[target_feature]` function is
-//! sound only on a CPU that has the features, which [`Isa::is_available`] checks at run time.
+//! this crate is those calls, in [`run_on`]: calling a `#[target_feature]` function is
+//! sound only on a CPU that has the features, which [`Isa::is_available`] checks at run time;
+//! and [`prefetch`], a cache hint of the baseline ISA.
 //!
 //! # Bit-identical on every path
 //!
@@ -254,6 +255,24 @@ pub fn run_on<K: Kernel>(isa: Isa, kernel: K) -> K::Output {
         #[cfg(not(target_arch = "x86_64"))]
         other => panic!("run_on: this CPU has no {other}"),
     }
+}
+
+/// Hints the CPU to bring the cache line holding `value` toward its caches (x86-64:
+/// `prefetcht0`; elsewhere nothing). A hint only: it never faults, changes no value and costs one
+/// load slot, so a kernel may use it on any element of a slice it holds.
+#[inline(always)]
+#[allow(unsafe_code)]
+pub fn prefetch<T>(value: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is part of the x86-64 baseline, and a prefetch reads no memory architecturally
+    // (it cannot fault); the pointer comes from a reference in any case.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+            (value as *const T).cast(),
+        );
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = value;
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -112,11 +112,12 @@ const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
     ),
     (
         "isa/src/lib.rs",
-        2,
+        3,
         "the run-time vector unit (`run_on`): calling the `#[target_feature]` AVX2 and AVX-512 \
          instantiations of a kernel, each after `Isa::is_available` detected the features; \
          every numeric kernel of bake and player dispatches through it, so they stay \
-         `forbid(unsafe_code)`",
+         `forbid(unsafe_code)`; and `prefetch`, the SSE cache hint `_mm_prefetch` (baseline on \
+         x86-64, never faults)",
     ),
     (
         "player/src/main.rs",
