@@ -8,6 +8,8 @@
 //!   files, no output may be an input or another output, `-`, extensions, frame folders.
 //! * [`signals`]: SIGINT/SIGTERM/SIGHUP remove unfinished outputs' temporary files, then
 //!   re-raise (exit status 128 + n).
+//! * [`sigbus`]: a package truncated while mapped (SIGBUS) ends the command with a clear error
+//!   and exit 1. This crate's one `unsafe` module (the signal handler).
 //! * [`note!`] and [`output::print_stdout`]: text output that never panics (closed stdout:
 //!   dropped quietly; full stdout: an error; failing stderr: ignored).
 //! * [`output`]: every output file is written atomically through
@@ -17,7 +19,7 @@
 //!   `gif`), JSON and line traces ([`output::OutputFile`]).
 //!
 //! A library crate only; the player library depends on it only under its `cli` feature.
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 #![deny(clippy::print_stdout, clippy::print_stderr)]
 
 pub mod image;
@@ -26,6 +28,7 @@ pub mod output;
 pub mod parse;
 pub mod paths;
 pub mod report;
+pub mod sigbus;
 pub mod signals;
 
 /// `eprintln!` that never panics: formats its arguments plus a newline and writes them to

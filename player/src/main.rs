@@ -42,48 +42,6 @@ enum Command {
     Render(cli::render::RenderArgs),
 }
 
-/// A package truncated by another process while it is mapped raises SIGBUS when a page past the
-/// new end is touched. The player checks the file length before every frame (which catches the
-/// common case), but a truncation between that check and the read cannot be prevented with a
-/// map; this handler turns it into the same clear error and exit status 1 instead of a silent
-/// crash. (`ReadMode::Read` in the library avoids the map altogether.)
-#[cfg(unix)]
-mod sigbus {
-    use std::path::Path;
-    use std::sync::OnceLock;
-
-    static MESSAGE: OnceLock<Vec<u8>> = OnceLock::new();
-
-    extern "C" fn on_sigbus(_: libc::c_int) {
-        // Only async-signal-safe calls here: write(2) and _exit(2).
-        if let Some(m) = MESSAGE.get() {
-            // SAFETY: `m` is a live, immutable buffer; write(2) is async-signal-safe.
-            unsafe { libc::write(2, m.as_ptr().cast(), m.len()) };
-        }
-        // SAFETY: _exit(2) is async-signal-safe and does not return.
-        unsafe { libc::_exit(1) }
-    }
-
-    pub fn install(package: &Path) {
-        let _ = MESSAGE.set(
-            format!(
-                "cloudloop-play: error: {}: the package changed on disk while in use \
-                 (truncated while mapped: SIGBUS); reopen it\n",
-                package.display()
-            )
-            .into_bytes(),
-        );
-        // SAFETY: a zeroed sigaction with a plain handler and an empty mask is valid; the
-        // handler only performs async-signal-safe calls.
-        unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = on_sigbus as *const () as usize;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(libc::SIGBUS, &sa, std::ptr::null_mut());
-        }
-    }
-}
-
 fn main() -> ExitCode {
     let args = Cli::parse();
     let package = match &args.command {
@@ -94,8 +52,7 @@ fn main() -> ExitCode {
         Command::Render(a) => a.package.clone(),
         Command::Loop(a) => a.package.clone(),
     };
-    #[cfg(unix)]
-    sigbus::install(&package);
+    cloudloop_cli::sigbus::install("cloudloop-play", &package);
     cloudloop_cli::main("cloudloop-play", || {
         cloudloop_cli::paths::check_input_file(&package)?;
         match args.command {

@@ -174,3 +174,51 @@ pub fn write_slow_frames(dir: &Path) {
         std::fs::write(dir.join(format!("slow_{t:03}.raw")), &bytes).unwrap();
     }
 }
+
+/// Sends SIGBUS to `child` (a `program` that has `package` mapped) once it has had `settle` to
+/// start, as a truncation of the mapped file under it would, and asserts the handler's clean
+/// ending: exit status 1 and `program: error: PACKAGE: the package changed on disk ...` on
+/// stderr, no panic. (`cloudloop-cli`'s own test makes a real fault; this one checks that the
+/// binary installed the handler.) `child` must have its stderr piped and run for longer than
+/// `settle`.
+#[cfg(unix)]
+pub fn assert_sigbus_is_a_clear_error(
+    mut child: std::process::Child,
+    program: &str,
+    package: &Path,
+    settle: std::time::Duration,
+) {
+    std::thread::sleep(settle);
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "{program} ended before the signal"
+    );
+    // The shell's own `kill` (POSIX sh has it built in), so no procps is needed.
+    let kill = Command::new("sh")
+        .args(["-c", "kill -BUS \"$0\"", &child.id().to_string()])
+        .status()
+        .expect("cannot run sh");
+    assert!(kill.success(), "kill -BUS: {kill}");
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > std::time::Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("{program} still runs 60 s after SIGBUS: no handler, and one of its libraries ignores the signal");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{program}: {}: {err}",
+        out.status
+    );
+    let want = format!(
+        "{program}: error: {}: the package changed on disk while in use",
+        package.display()
+    );
+    assert!(err.contains(&want), "{program}: want {want:?} in {err:?}");
+    assert!(!err.contains("panicked"), "{err}");
+}

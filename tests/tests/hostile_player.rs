@@ -226,6 +226,28 @@ fn stream_survives_replacement_and_reports_truncation() {
     }
 }
 
+/// A SIGBUS (what touching a page of a package truncated under its map raises) ends the stream
+/// with the "changed on disk" error naming the package and exit 1, not a crash.
+#[cfg(unix)]
+#[test]
+fn stream_turns_sigbus_into_a_clear_error() {
+    let dir = tempdir();
+    let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
+    let child = Command::new(bin(PLAY))
+        .args([
+            "stream",
+            pkg.to_str().unwrap(),
+            "--frames",
+            "200000000",
+            "--stdout",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    assert_sigbus_is_a_clear_error(child, PLAY, &pkg, Duration::from_millis(400));
+}
+
 /// Issue 15: the player checks a raw chunk's CRC once, so an in-place rewrite of the same
 /// length after the checks were remembered must still stop the stream with a clean "changed on
 /// disk" error naming the file (the modification time moved), exit 1, never a panic.

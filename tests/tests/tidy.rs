@@ -120,10 +120,10 @@ const UNSAFE_ALLOWLIST: &[(&str, usize, &str)] = &[
          x86-64, never faults)",
     ),
     (
-        "player/src/main.rs",
+        "cli/src/sigbus.rs",
         3,
-        "the SIGBUS handler of cloudloop-play: async-signal-safe write(2) and _exit(2), and \
-         installing it with sigaction(2)",
+        "the SIGBUS handler of cloudloop-play and cloudloop-view (a package truncated while \
+         mapped): async-signal-safe write(2) and _exit(2), and installing it with sigaction(2)",
     ),
     (
         "ffi/src/lib.rs",

@@ -1,8 +1,8 @@
 //! The GPU viewer (`cloudloop-view`) on Mesa's CPU Vulkan driver (lavapipe), no GPU needed:
 //! headless frames against the CPU preview renderer (the library, same frame, camera and
 //! lighting: sun octaves, two-lobe phase, the sky term from the package's skylight plane, tone
-//! map; with and without the switches `--no-sky`, `--no-multiple-scattering`, `--tone-map`), GPU crossfades against CPU-blended ones, the no-adapter error, and the window
-//! under Xvfb.
+//! map; with and without the switches `--no-sky`, `--no-multiple-scattering`, `--tone-map`), GPU crossfades against CPU-blended ones, the no-adapter error, a SIGBUS (a
+//! package truncated while mapped) as a clear error, and the window under Xvfb.
 //!
 //! Needs a Vulkan driver (Debian `mesa-vulkan-drivers`) and, for the window, `xvfb-run`
 //! (`xvfb`): `.ci/run` installs both; without them these tests fail, naming what is missing.
@@ -337,6 +337,33 @@ fn no_adapter_is_a_clear_error() {
     assert!(stderr.contains("no Vulkan/GL adapter"), "{stderr}");
     assert!(stderr.contains("mesa-vulkan-drivers"), "{stderr}");
     assert!(!out.join("frame_000000.png").exists());
+}
+
+/// A SIGBUS (what touching a page of a package truncated under its map raises) ends the viewer
+/// with the "changed on disk" error naming the package and exit 1, not a crash.
+#[test]
+fn sigbus_is_a_clear_error() {
+    let dir = tempdir();
+    let pkg = bake(dir.path(), "8");
+    let child = Command::new(bin("cloudloop-view"))
+        .args([
+            pkg.to_str().unwrap(),
+            "--headless",
+            "--frames",
+            "100000000",
+            "--size",
+            "16x16",
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    assert_sigbus_is_a_clear_error(
+        child,
+        "cloudloop-view",
+        &pkg,
+        std::time::Duration::from_millis(1500),
+    );
 }
 
 #[test]

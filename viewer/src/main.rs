@@ -110,6 +110,7 @@ fn run(a: Cli) -> Result<ExitCode> {
         return Err(Usage(format!("--fps {} must be a positive number", a.fps)).into());
     }
     cloudloop_cli::paths::check_input_file(&a.package)?;
+    cloudloop_cli::sigbus::install("cloudloop-view", &a.package);
     let opts = PlayerOptions {
         seed: a.seed,
         start: a.start,
