@@ -60,6 +60,17 @@ fn headless(pkg: &Path, out: &Path, frames: u64, extra: &[&str]) -> String {
 }
 
 fn headless_seed(pkg: &Path, out: &Path, frames: u64, seed: u64, extra: &[&str]) -> String {
+    headless_env(pkg, out, frames, seed, extra, &[])
+}
+
+fn headless_env(
+    pkg: &Path,
+    out: &Path,
+    frames: u64,
+    seed: u64,
+    extra: &[&str],
+    env: &[(&str, &str)],
+) -> String {
     let (w, h) = SIZE;
     let (frames, seed, start, size) = (
         frames.to_string(),
@@ -82,7 +93,7 @@ fn headless_seed(pkg: &Path, out: &Path, frames: u64, seed: u64, extra: &[&str])
         out.to_str().unwrap(),
     ];
     args.extend(extra);
-    let o = view(&args, &[]);
+    let o = view(&args, env);
     let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(
         o.status.success(),
@@ -251,6 +262,63 @@ fn gpu_frames_match_the_cpu_preview_renderer() {
     let q = cloudloop_preview::psnr(&images[2], &images[3]).unwrap();
     eprintln!("skylight GPU default vs switches off: {q:.1} dB");
     assert!(q < 35.0, "the switches change nothing visible: {q:.1} dB");
+}
+
+/// 16-bit channels in R16Float textures (the path of adapters without
+/// `TEXTURE_FORMAT_16BIT_NORM`, forced with `CLOUDLOOP_VIEW_NO_NORM16=1`) render what R16Unorm
+/// ones do: the CPU renderer's image at ≥ 35 dB. A value other than 0 or 1 is a clear error.
+#[test]
+fn r16float_textures_match_the_cpu_preview_renderer() {
+    let dir = tempdir();
+    let pkg = bake_with(
+        dir.path(),
+        "sky16",
+        &[
+            "--bits",
+            "16",
+            "--skylight",
+            "8",
+            "--attenuation-bits",
+            "16",
+        ],
+    );
+    let cpu = cpu_frames(&pkg, 2, DEFAULT, true);
+    for (env, format) in [("0", "R16Unorm"), ("1", "R16Float")] {
+        let out = dir.path().join(format!("norm16-{env}"));
+        let stderr = headless_env(
+            &pkg,
+            &out,
+            2,
+            SEED,
+            &[],
+            &[("CLOUDLOOP_VIEW_NO_NORM16", env)],
+        );
+        if env == "1" {
+            assert!(
+                stderr.contains("textures: density R16Float, attenuation R16Float"),
+                "{stderr}"
+            );
+        } else if !stderr.contains("R16Unorm") {
+            eprintln!("this adapter has no 16-bit normalized textures: R16Float both times");
+        }
+        for (l, cpu) in cpu.iter().enumerate() {
+            let gpu = frame(&out, l as u64);
+            not_flat(&gpu);
+            let q = cloudloop_preview::psnr(&gpu, cpu).unwrap();
+            eprintln!("{format} frame {l}: GPU vs CPU renderer {q:.1} dB");
+            assert!(q >= 35.0, "{format} frame {l}: GPU vs CPU PSNR {q:.1} dB");
+        }
+    }
+    let o = view(
+        &[pkg.to_str().unwrap(), "--headless", "--frames", "1"],
+        &[("CLOUDLOOP_VIEW_NO_NORM16", "yes")],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("cloudloop-view: error: CLOUDLOOP_VIEW_NO_NORM16=\"yes\": want 0 or 1"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -31,6 +31,9 @@ pub enum GpuError {
     /// The adapter cannot hold the volume or the image.
     #[error("{0}")]
     Limits(String),
+    /// An environment variable of the viewer has a value it does not take.
+    #[error("{0}")]
+    Env(String),
     /// A GPU operation failed (device lost, out of memory, readback failed).
     #[error("GPU error: {0}")]
     Failed(String),
@@ -47,6 +50,23 @@ pub struct Gpu {
     pub norm16: bool,
     /// Whether `TIMESTAMP_QUERY` is on (GPU ms per frame; else wall time).
     pub timestamps: bool,
+}
+
+/// Set to `1` to open the device without `TEXTURE_FORMAT_16BIT_NORM`, so 16-bit channels go into
+/// R16Float textures as on adapters that lack the feature (`0` or unset: use it where offered).
+/// For testing that path on any adapter.
+pub const NO_NORM16: &str = "CLOUDLOOP_VIEW_NO_NORM16";
+
+/// Whether [`NO_NORM16`] asks for R16Float; a value other than `0` or `1` is an error naming it.
+fn norm16_refused() -> Result<bool, GpuError> {
+    match std::env::var_os(NO_NORM16) {
+        None => Ok(false),
+        Some(v) if v == "0" => Ok(false),
+        Some(v) if v == "1" => Ok(true),
+        Some(v) => Err(GpuError::Env(format!(
+            "{NO_NORM16}={v:?}: want 0 or 1 (1: 16-bit channels in R16Float textures)"
+        ))),
+    }
 }
 
 /// The backends to try, in order: `WGPU_BACKEND` alone when set (e.g. `vulkan`, `gl`), else the
@@ -88,7 +108,10 @@ impl Gpu {
                 detail: format!(" ({e})"),
             })?;
         let available = adapter.features();
-        let wanted = wgpu::Features::TEXTURE_FORMAT_16BIT_NORM | wgpu::Features::TIMESTAMP_QUERY;
+        let mut wanted = wgpu::Features::TIMESTAMP_QUERY;
+        if !norm16_refused()? {
+            wanted |= wgpu::Features::TEXTURE_FORMAT_16BIT_NORM;
+        }
         let features = available & wanted;
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {

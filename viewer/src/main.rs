@@ -183,6 +183,7 @@ fn run(a: Cli) -> Result<ExitCode> {
         frames.skylight().map(|s| s.1),
         params,
     )?;
+    note!("textures: {}", renderer.texture_formats());
     let mut frames = frames;
     let s = headless::run(&gpu, &mut frames, &mut renderer, a.frames, a.out.as_deref())?;
     let gpu_line = match s.gpu_ms {

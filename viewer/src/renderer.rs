@@ -148,6 +148,19 @@ fn layout_entry(binding: u32, ty: wgpu::BindingType) -> wgpu::BindGroupLayoutEnt
 }
 
 impl Renderer {
+    /// The texture format of each channel, for the log: `density R8Unorm, attenuation
+    /// R16Unorm, sky visibility R8Unorm` (the last only where the package has the channel).
+    pub fn texture_formats(&self) -> String {
+        let names = ["density", "attenuation", "sky visibility"];
+        let n = if self.has_skylight { 3 } else { 2 };
+        names[..n]
+            .iter()
+            .zip(&self.formats)
+            .map(|(name, f)| format!("{name} {:?}", f.format))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
     /// Resources for a `dims` grid with the package's channels (density, attenuation and the
     /// skylight channel where it has one), rendering `params`' image size. Checks the volume
     /// against the adapter's 3D texture limit.

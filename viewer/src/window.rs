@@ -229,6 +229,7 @@ impl App {
             ],
         });
         note!("adapter: {}", gpu.adapter_name());
+        note!("textures: {}", renderer.texture_formats());
         Ok(State {
             window,
             surface,
