@@ -47,6 +47,93 @@ impl Camera {
     }
 }
 
+/// How far the camera may be from the volume's centre, in volume diagonals: beyond that an f32
+/// ray position cannot resolve a voxel (and marches stop advancing).
+pub const MAX_EYE_DISTANCE_DIAGONALS: f64 = 1e4;
+
+/// The rays of a [`Camera`] over a grid, in the form both renderers march (the CPU preview and
+/// the GPU viewer): pixel coordinates `(x, y)` in `[-1, 1]` (y up) look along
+/// `forward + x·right + y·up`, from `eye`, in index units (world / voxel size).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayBasis {
+    /// The eye in index units.
+    pub eye: Vec3,
+    /// Unit view direction, eye to target (world units).
+    pub forward: Vec3,
+    /// `forward × up` normalised, times `tan(fov/2)` and the aspect ratio width / height.
+    pub right: Vec3,
+    /// `right × forward` (before scaling) times `tan(fov/2)`.
+    pub up: Vec3,
+    /// `1 / voxel size` per axis.
+    pub inv_vs: Vec3,
+}
+
+impl Camera {
+    /// The [`RayBasis`] of this camera for a `width`×`height` image of a `dims` grid of
+    /// `voxel_size` (finite and > 0: the caller's volume checks). An error message when the
+    /// camera cannot give one: not finite, the eye equal to the target or more than
+    /// [`MAX_EYE_DISTANCE_DIAGONALS`] from the volume, `up` parallel to the view, or a field of
+    /// view outside (0.1, 179) degrees.
+    pub fn ray_basis(
+        &self,
+        dims: [usize; 3],
+        voxel_size: [f64; 3],
+        width: usize,
+        height: usize,
+    ) -> Result<RayBasis, String> {
+        let eye = Vec3::from_array(self.eye);
+        let target = Vec3::from_array(self.target);
+        let up = Vec3::from_array(self.up);
+        if !(eye.is_finite() && target.is_finite() && up.is_finite()) {
+            return Err(format!("{self:?} is not finite"));
+        }
+        if eye == target {
+            return Err(format!("{self:?}: eye equals target"));
+        }
+        // In f64: a long or tiny eye-to-target vector overflows or underflows in f32.
+        let forward = (target.as_dvec3() - eye.as_dvec3())
+            .normalize_or_zero()
+            .as_vec3();
+        let world_size = dims.map(|n| n.max(1) as f64);
+        let diag = glam::DVec3::from_array(world_size) * glam::DVec3::from_array(voxel_size);
+        let limit = MAX_EYE_DISTANCE_DIAGONALS * diag.length();
+        let centre = 0.5 * diag;
+        let dist = eye.as_dvec3().distance(centre);
+        if dist > limit || forward == Vec3::ZERO {
+            return Err(format!(
+                "{self:?}: the eye is {dist:.3e} world units from the volume, more than \
+                 {MAX_EYE_DISTANCE_DIAGONALS:e} volume diagonals ({limit:.3e}): too far for \
+                 f32 rays"
+            ));
+        }
+        let right = forward.cross(up).normalize_or_zero();
+        if right == Vec3::ZERO {
+            return Err(format!(
+                "{self:?}: up is parallel to the view direction (or zero)"
+            ));
+        }
+        if !(self.fov_y_deg > 0.1 && self.fov_y_deg < 179.0) {
+            return Err(format!(
+                "field of view {} must be in (0.1, 179) degrees",
+                self.fov_y_deg
+            ));
+        }
+        let vs = Vec3::new(
+            voxel_size[0] as f32,
+            voxel_size[1] as f32,
+            voxel_size[2] as f32,
+        );
+        let tan_half = (0.5 * self.fov_y_deg.to_radians()).tan();
+        Ok(RayBasis {
+            eye: eye / vs,
+            forward,
+            right: right * tan_half * width as f32 / height as f32,
+            up: right.cross(forward) * tan_half,
+            inv_vs: Vec3::ONE / vs,
+        })
+    }
+}
+
 fn sane_voxel(v: f64) -> f32 {
     if v.is_finite() && v > 0.0 {
         v as f32

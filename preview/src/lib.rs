@@ -52,7 +52,7 @@ pub mod settings;
 pub mod shading;
 
 pub use bricks::{BrickMap, BRICK};
-pub use camera::Camera;
+pub use camera::{Camera, RayBasis};
 pub use image::{aces_fitted, display_to_srgb8, linear_to_srgb8, psnr, ssim, PsnrSample};
 pub use march::{render, render_linear, RenderScratch, MIN_TRANSMITTANCE};
 pub use settings::{

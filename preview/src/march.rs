@@ -13,9 +13,7 @@ use crate::settings::{Lighting, RenderSettings, Volume};
 use crate::shading::SampleShading;
 use crate::RenderError;
 
-/// How far the camera may be from the volume's centre, in volume diagonals: beyond that an f32
-/// ray position cannot resolve a voxel.
-pub const MAX_EYE_DISTANCE_DIAGONALS: f64 = 1e4;
+pub use crate::camera::MAX_EYE_DISTANCE_DIAGONALS;
 
 /// Camera rays stop once the transmittance falls below this.
 pub const MIN_TRANSMITTANCE: f32 = 1e-3;
@@ -120,55 +118,15 @@ impl RenderScratch {
                 Light::Raymarch(step)
             }
         };
-        let eye = Vec3::from_array(camera.eye);
-        let target = Vec3::from_array(camera.target);
-        let up = Vec3::from_array(camera.up);
-        if !(eye.is_finite() && target.is_finite() && up.is_finite()) {
-            return Err(RenderError::InvalidCamera(format!(
-                "{camera:?} is not finite"
-            )));
-        }
-        if eye == target {
-            return Err(RenderError::InvalidCamera(format!(
-                "{camera:?}: eye equals target"
-            )));
-        }
-        // In f64: a long or tiny eye-to-target vector overflows or underflows in f32.
-        let forward = (target.as_dvec3() - eye.as_dvec3())
-            .normalize_or_zero()
-            .as_vec3();
-        // Far away, f32 ray positions lose all precision (and marches stop advancing).
-        let world_size = volume.dims.map(|n| n.max(1) as f64);
-        let diag = glam::DVec3::from_array(world_size) * glam::DVec3::from_array(volume.voxel_size);
-        let limit = MAX_EYE_DISTANCE_DIAGONALS * diag.length();
-        let centre = 0.5 * diag;
-        let dist = eye.as_dvec3().distance(centre);
-        if dist > limit || forward == Vec3::ZERO {
-            return Err(RenderError::InvalidCamera(format!(
-                "{camera:?}: the eye is {dist:.3e} world units from the volume, more than \
-                 {MAX_EYE_DISTANCE_DIAGONALS:e} volume diagonals ({limit:.3e}): too far for \
-                 f32 rays"
-            )));
-        }
-        let right = forward.cross(up).normalize_or_zero();
-        if right == Vec3::ZERO {
-            return Err(RenderError::InvalidCamera(format!(
-                "{camera:?}: up is parallel to the view direction (or zero)"
-            )));
-        }
-        if !(camera.fov_y_deg > 0.1 && camera.fov_y_deg < 179.0) {
-            return Err(RenderError::InvalidCamera(format!(
-                "field of view {} must be in (0.1, 179) degrees",
-                camera.fov_y_deg
-            )));
-        }
+        let basis = camera
+            .ray_basis(
+                volume.dims,
+                volume.voxel_size,
+                settings.width,
+                settings.height,
+            )
+            .map_err(RenderError::InvalidCamera)?;
         self.bricks.build(volume.density, volume.dims)?;
-        let vs = Vec3::new(
-            volume.voxel_size[0] as f32,
-            volume.voxel_size[1] as f32,
-            volume.voxel_size[2] as f32,
-        );
-        let tan_half = (0.5 * camera.fov_y_deg.to_radians()).tan();
         let (lo, hi) = grid::support(volume.dims);
         Ok(Kernel {
             density: volume.density,
@@ -178,11 +136,11 @@ impl RenderScratch {
             light,
             settings,
             sun: Vec3::from_array(settings.sun_direction).normalize(),
-            eye: eye / vs,
-            inv_vs: Vec3::ONE / vs,
-            forward,
-            right: right * tan_half * settings.width as f32 / settings.height as f32,
-            up: right.cross(forward) * tan_half,
+            eye: basis.eye,
+            inv_vs: basis.inv_vs,
+            forward: basis.forward,
+            right: basis.right,
+            up: basis.up,
             lo: Vec3::from_array(lo),
             hi: Vec3::from_array(hi),
         })

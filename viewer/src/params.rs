@@ -64,9 +64,8 @@ pub fn brick_dims(dims: [usize; 3]) -> [usize; 3] {
 
 impl Params {
     /// The uniform block for a `dims` grid of `voxel_size` seen by `camera` under `settings`
-    /// (image size, step, optics: the fields of [`RenderSettings`]); the camera basis is the
-    /// CPU renderer's (forward from eye to target, right = forward × up, the image plane scaled
-    /// by `tan(fov/2)` and the aspect ratio). The frame weight and texture scales are set per
+    /// (image size, step, optics: the fields of [`RenderSettings`]); the camera's rays are the
+    /// CPU renderer's ([`Camera::ray_basis`], with its checks). The frame weight and texture scales are set per
     /// frame by the renderer.
     pub fn new(
         dims: [usize; 3],
@@ -81,33 +80,13 @@ impl Params {
         if !(settings.step.is_finite() && settings.step >= 0.01) {
             return bad(format!("step {} must be a number >= 0.01", settings.step));
         }
-        let eye = Vec3::from_array(camera.eye);
-        let target = Vec3::from_array(camera.target);
-        let up = Vec3::from_array(camera.up);
-        if !(eye.is_finite() && target.is_finite() && up.is_finite()) || eye == target {
-            return bad(format!(
-                "invalid camera {camera:?}: not finite, or eye equals target"
-            ));
-        }
-        if !(camera.fov_y_deg > 0.1 && camera.fov_y_deg < 179.0) {
-            return bad(format!(
-                "field of view {} must be in (0.1, 179) degrees",
-                camera.fov_y_deg
-            ));
-        }
-        let forward = (target.as_dvec3() - eye.as_dvec3())
-            .normalize_or_zero()
-            .as_vec3();
-        let right = forward.cross(up).normalize_or_zero();
-        if right == Vec3::ZERO {
-            return bad(format!(
-                "invalid camera {camera:?}: up is parallel to the view direction (or zero)"
-            ));
-        }
         let vs = DVec3::from_array(voxel_size).as_vec3();
         if !(vs.is_finite() && vs.min_element() > 0.0) {
             return bad(format!("voxel size {voxel_size:?} must be finite and > 0"));
         }
+        let basis = camera
+            .ray_basis(dims, voxel_size, settings.width, settings.height)
+            .map_err(|m| GpuError::Limits(format!("invalid camera: {m}")))?;
         let sun = Vec3::from_array(settings.sun_direction).normalize_or_zero();
         if sun == Vec3::ZERO || !sun.is_finite() {
             return bad(format!(
@@ -139,15 +118,13 @@ impl Params {
         } else {
             Vec3::ZERO
         };
-        let tan_half = (0.5 * camera.fov_y_deg.to_radians()).tan();
-        let aspect = settings.width as f32 / settings.height as f32;
         let bd = brick_dims(dims);
         Ok(Params {
-            eye: v4(eye / vs),
-            forward: v4(forward),
-            right: v4(right * tan_half * aspect),
-            up: v4(right.cross(forward) * tan_half),
-            inv_vs: v4(Vec3::ONE / vs),
+            eye: v4(basis.eye),
+            forward: v4(basis.forward),
+            right: v4(basis.right),
+            up: v4(basis.up),
+            inv_vs: v4(basis.inv_vs),
             dims: [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0],
             sun: v4(sun),
             sun_color: c4(settings.sun_color),
@@ -209,6 +186,35 @@ mod tests {
         let mut c = Camera::framing([8, 8, 8], [1.0; 3]);
         c.fov_y_deg = 0.0;
         assert!(Params::new([8; 3], [1.0; 3], &c, &s, BlendMode::Linear).is_err());
+        // The CPU renderer's checks, the distance limit included.
+        let mut c = Camera::framing([8, 8, 8], [1.0; 3]);
+        c.eye = [1e30, 0.0, 0.0];
+        let e = Params::new([8; 3], [1.0; 3], &c, &s, BlendMode::Linear)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("invalid camera") && e.contains("too far"), "{e}");
+    }
+
+    #[test]
+    fn the_rays_are_the_cpu_renderers() {
+        let s = RenderSettings {
+            width: 96,
+            height: 64,
+            ..RenderSettings::default()
+        };
+        let (dims, vs) = ([20, 30, 40], [0.5, 0.5, 0.25]);
+        let c = Camera::framing(dims, vs);
+        let b = c.ray_basis(dims, vs, s.width, s.height).unwrap();
+        let p = Params::new(dims, vs, &c, &s, BlendMode::Linear).unwrap();
+        for (got, want) in [
+            (p.eye, b.eye),
+            (p.forward, b.forward),
+            (p.right, b.right),
+            (p.up, b.up),
+            (p.inv_vs, b.inv_vs),
+        ] {
+            assert_eq!(got[..3], want.to_array());
+        }
     }
 
     #[test]
