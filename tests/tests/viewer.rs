@@ -210,6 +210,18 @@ fn not_flat(rgb: &[u8]) {
     assert!(hi - lo > 40, "flat image: the cloud is not visible");
 }
 
+/// The GPU frames `0..cpu.len()` in `out` are not flat and match the CPU renderer's `cpu` images
+/// at PSNR ≥ 35 dB.
+fn assert_frames_match(name: &str, out: &Path, cpu: &[Vec<u8>]) {
+    for (l, cpu) in cpu.iter().enumerate() {
+        let gpu = frame(out, l as u64);
+        not_flat(&gpu);
+        let q = cloudloop_preview::psnr(&gpu, cpu).unwrap();
+        eprintln!("{name} frame {l}: GPU vs CPU renderer {q:.1} dB");
+        assert!(q >= 35.0, "{name} frame {l}: GPU vs CPU PSNR {q:.1} dB");
+    }
+}
+
 #[test]
 fn gpu_frames_match_the_cpu_preview_renderer() {
     let dir = tempdir();
@@ -235,14 +247,7 @@ fn gpu_frames_match_the_cpu_preview_renderer() {
             *pkg != sky && !sw.no_sky,
             "{name}: {stderr}"
         );
-        let cpu = cpu_frames(pkg, 3, *sw, true);
-        for (l, cpu) in cpu.iter().enumerate() {
-            let gpu = frame(&out, l as u64);
-            not_flat(&gpu);
-            let q = cloudloop_preview::psnr(&gpu, cpu).unwrap();
-            eprintln!("{name} frame {l}: GPU vs CPU renderer {q:.1} dB");
-            assert!(q >= 35.0, "{name} frame {l}: GPU vs CPU PSNR {q:.1} dB");
-        }
+        assert_frames_match(name, &out, &cpu_frames(pkg, 3, *sw, true));
         images.push(frame(&out, 0));
     }
     // The GPU reads the sky plane: its image is much closer to the CPU image with the plane than
@@ -301,13 +306,7 @@ fn r16float_textures_match_the_cpu_preview_renderer() {
         } else if !stderr.contains("R16Unorm") {
             eprintln!("this adapter has no 16-bit normalized textures: R16Float both times");
         }
-        for (l, cpu) in cpu.iter().enumerate() {
-            let gpu = frame(&out, l as u64);
-            not_flat(&gpu);
-            let q = cloudloop_preview::psnr(&gpu, cpu).unwrap();
-            eprintln!("{format} frame {l}: GPU vs CPU renderer {q:.1} dB");
-            assert!(q >= 35.0, "{format} frame {l}: GPU vs CPU PSNR {q:.1} dB");
-        }
+        assert_frames_match(format, &out, &cpu);
     }
     let o = view(
         &[pkg.to_str().unwrap(), "--headless", "--frames", "1"],
