@@ -33,6 +33,7 @@ pub mod gpu;
 pub mod headless;
 pub mod params;
 pub mod renderer;
+mod textures;
 pub mod window;
 
 pub use frames::{FrameTimes, Frames};
