@@ -13,8 +13,6 @@ use crate::settings::{Lighting, RenderSettings, Volume};
 use crate::shading::SampleShading;
 use crate::RenderError;
 
-pub use crate::camera::MAX_EYE_DISTANCE_DIAGONALS;
-
 /// Camera rays stop once the transmittance falls below this.
 pub const MIN_TRANSMITTANCE: f32 = 1e-3;
 

@@ -50,6 +50,21 @@ fn flip(path: &Path, at: u64) {
 
 /// Waits up to 60 s for `child` to exit (killing it and failing with `what` otherwise); its
 /// exit status and stderr.
+/// `cloudloop-play stream PKG --frames FRAMES --seed SEED --stdout` in the background, stdout
+/// discarded, stderr piped (for [`wait_stderr`]).
+fn spawn_stream(pkg: &Path, frames: u64, seed: u64) -> std::process::Child {
+    Command::new(bin(PLAY))
+        .args(["stream", pkg.to_str().unwrap(), "--frames"])
+        .arg(frames.to_string())
+        .arg("--seed")
+        .arg(seed.to_string())
+        .arg("--stdout")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 fn wait_stderr(mut child: std::process::Child, what: &str) -> (std::process::ExitStatus, String) {
     let start = std::time::Instant::now();
     let status = loop {
@@ -181,22 +196,7 @@ fn stream_over_a_damaged_chunk_fails_cleanly_or_plays_on() {
 fn stream_survives_replacement_and_reports_truncation() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
-    let spawn = || {
-        Command::new(bin(PLAY))
-            .args([
-                "stream",
-                pkg.to_str().unwrap(),
-                "--frames",
-                "2000000",
-                "--seed",
-                "5",
-                "--stdout",
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
+    let spawn = || spawn_stream(&pkg, 2_000_000, 5);
 
     let mut child = spawn();
     std::thread::sleep(Duration::from_millis(300));
@@ -233,18 +233,7 @@ fn stream_survives_replacement_and_reports_truncation() {
 fn stream_turns_sigbus_into_a_clear_error() {
     let dir = tempdir();
     let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
-    let child = Command::new(bin(PLAY))
-        .args([
-            "stream",
-            pkg.to_str().unwrap(),
-            "--frames",
-            "200000000",
-            "--stdout",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_stream(&pkg, 200_000_000, 0);
     assert_sigbus_is_a_clear_error(child, PLAY, &pkg, Duration::from_millis(400));
 }
 
@@ -258,20 +247,7 @@ fn stream_reports_an_in_place_rewrite_after_its_checks_were_remembered() {
     let pkg = bake_small(dir.path(), "p.cloudloop", "raw");
     let at = Package::open(&pkg).unwrap().chunk(3, 1, 0).record.offset;
     std::thread::sleep(cloudloop_format::RACY_FINE);
-    let child = Command::new(bin(PLAY))
-        .args([
-            "stream",
-            pkg.to_str().unwrap(),
-            "--frames",
-            "20000000",
-            "--seed",
-            "4",
-            "--stdout",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_stream(&pkg, 20_000_000, 4);
     std::thread::sleep(Duration::from_millis(400));
     let mut f = std::fs::OpenOptions::new().write(true).open(&pkg).unwrap();
     f.seek(SeekFrom::Start(at)).unwrap();

@@ -93,6 +93,8 @@ impl Gpu {
         backends: wgpu::Backends,
         surface: Option<&wgpu::Surface<'_>>,
     ) -> Result<Gpu, GpuError> {
+        // Checked before the (slow) adapter request, so a bad value fails at once.
+        let no_norm16 = norm16_refused()?;
         let adapter =
             pollster::block_on(
                 instance.request_adapter(&wgpu::RequestAdapterOptions {
@@ -109,7 +111,7 @@ impl Gpu {
             })?;
         let available = adapter.features();
         let mut wanted = wgpu::Features::TIMESTAMP_QUERY;
-        if !norm16_refused()? {
+        if !no_norm16 {
             wanted |= wgpu::Features::TEXTURE_FORMAT_16BIT_NORM;
         }
         let features = available & wanted;

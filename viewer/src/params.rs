@@ -65,8 +65,8 @@ pub fn brick_dims(dims: [usize; 3]) -> [usize; 3] {
 impl Params {
     /// The uniform block for a `dims` grid of `voxel_size` seen by `camera` under `settings`
     /// (image size, step, optics: the fields of [`RenderSettings`]); the camera's rays are the
-    /// CPU renderer's ([`Camera::ray_basis`], with its checks). The frame weight and texture scales are set per
-    /// frame by the renderer.
+    /// CPU renderer's ([`Camera::ray_basis`], with its checks). The frame weight and texture
+    /// scales are set per frame by the renderer.
     pub fn new(
         dims: [usize; 3],
         voxel_size: [f64; 3],

@@ -59,13 +59,12 @@ fn tile_partial(task: TilePartial<'_>) -> (Vec<f64>, u32) {
     // hardware prefetcher restarting at every 4 KiB row. (Off-diagonal pairs have twice the rows:
     // two blocks of them and the f64 lanes would not fit the 1 MiB L2 of the machines measured.)
     // A prefetch changes no value.
-    let prefetch = diagonal;
     let calls_per_block = (0..rows.len())
         .step_by(MR)
         .map(|iq| {
             (0..cols.len())
                 .step_by(NR)
-                .filter(|&jp| !(diagonal && jp + NR - 1 <= iq))
+                .filter(|&jp| !skipped(diagonal, iq, jp))
                 .count()
         })
         .sum::<usize>()
@@ -75,7 +74,7 @@ fn tile_partial(task: TilePartial<'_>) -> (Vec<f64>, u32) {
     while start < range.end {
         let end = (start + BLOCK).min(range.end);
         let next = end..(end + BLOCK).min(range.end);
-        let next_lines = if prefetch {
+        let next_lines = if diagonal {
             next.len().div_ceil(LINE)
         } else {
             0
@@ -96,8 +95,7 @@ fn tile_partial(task: TilePartial<'_>) -> (Vec<f64>, u32) {
                 std::array::from_fn(|k| rows.start + (iq + k).min(rows.len() - 1));
             let a: [&[f32]; MR] = std::array::from_fn(|k| &frames[ri[k]][start..end]);
             for jp in (0..cols.len()).step_by(NR) {
-                // On a diagonal tile, skip micro-tiles without any pair i < j.
-                if diagonal && jp + NR - 1 <= iq {
+                if skipped(diagonal, iq, jp) {
                     continue;
                 }
                 let cj: [usize; NR] =
@@ -150,6 +148,13 @@ fn tile_partial(task: TilePartial<'_>) -> (Vec<f64>, u32) {
         }
     }
     (out, bits)
+}
+
+/// Whether the micro-tile of rows `iq..iq + MR` and columns `jp..jp + NR` is skipped: on a
+/// diagonal tile pair, the micro-tiles without any pair i < j.
+#[inline(always)]
+fn skipped(diagonal: bool, iq: usize, jp: usize) -> bool {
+    diagonal && jp + NR - 1 <= iq
 }
 
 /// Splits a sub-block of SUB voxels into TERMS lane rows of LANES voxels.
