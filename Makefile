@@ -8,7 +8,11 @@ PY_TARGET := $(abspath $(TARGET))/python
 OUT ?= out/demo
 DEMO_FRAMES ?= 120
 DEMO_SIZE ?= 256x256
-SAMPLE ?= samples/mantaflow-steady
+# The demo's sample: the finer Mantaflow cumulus (53x53x80; samples/mantaflow-cumulus/README.md)
+# and its extinction, the 1.5 per voxel that suits the 32x32x48 steady sample scaled to the finer
+# voxel (1.5 x 0.075 / 0.125 = 0.9): the same cloud, the same look, more detail.
+SAMPLE ?= samples/mantaflow-cumulus
+DEMO_EXTINCTION ?= 0.9
 # The demo's sun: high behind the cloud, to the left of the camera (lit top, darker base, a
 # bright rim toward the sun); 16-bit attenuation for the multiple-scattering octaves.
 DEMO_SUN ?= -0.5,0.45,0.74
@@ -58,20 +62,20 @@ fuzz-build:
 
 demo: build
 	@mkdir -p $(OUT)
-	$(BIN)/cloudloop-bake $(SAMPLE) -o $(OUT)/steady.cloudloop --extinction 1.5 \
+	$(BIN)/cloudloop-bake $(SAMPLE) -o $(OUT)/cloud.cloudloop --extinction $(DEMO_EXTINCTION) \
 		--attenuation-bits 16 --skylight $(DEMO_SKYLIGHT) --sun $(DEMO_SUN)
-	$(BIN)/cloudloop-play inspect $(OUT)/steady.cloudloop
-	$(BIN)/cloudloop-play render $(OUT)/steady.cloudloop --frames $(DEMO_FRAMES) --seed 7 \
+	$(BIN)/cloudloop-play inspect $(OUT)/cloud.cloudloop
+	$(BIN)/cloudloop-play render $(OUT)/cloud.cloudloop --frames $(DEMO_FRAMES) --seed 7 \
 		--size $(DEMO_SIZE) --fov 28 --out $(OUT)/frames --force --gif $(OUT)/cloud.gif
-	@echo "demo: package $(OUT)/steady.cloudloop, frames $(OUT)/frames/, animation $(OUT)/cloud.gif"
+	@echo "demo: package $(OUT)/cloud.cloudloop, frames $(OUT)/frames/, animation $(OUT)/cloud.gif"
 
 # Export a seamless 60-frame loop as OpenVDB and render one of its frames with Blender's Cycles
 # (needs `blender`, Debian 3.4).
 BLENDER_OUT ?= out/blender
 blender-render: build
 	@mkdir -p $(BLENDER_OUT)
-	$(BIN)/cloudloop-bake $(SAMPLE) -o $(BLENDER_OUT)/steady.cloudloop
-	$(BIN)/cloudloop-play loop $(BLENDER_OUT)/steady.cloudloop --length 60 \
+	$(BIN)/cloudloop-bake $(SAMPLE) -o $(BLENDER_OUT)/cloud.cloudloop
+	$(BIN)/cloudloop-play loop $(BLENDER_OUT)/cloud.cloudloop --length 60 \
 		--out $(BLENDER_OUT)/vdb --format vdb --force
 	blender -b --factory-startup --python vdbout/tools/blender_render.py -- \
 		$(BLENDER_OUT)/vdb/frame_000029.vdb $(BLENDER_OUT)/render.png 96 640

@@ -62,3 +62,15 @@ fn sweep_matches_ray_march_on_the_plume_sample() {
         1.0,
     );
 }
+
+/// The finer sample (53×53×80 domain, voxel 0.075) at K 0.9, the steady tests' 1.5 scaled to its
+/// voxel length (the demo's value; `--extinction auto` picks 0.266), under the bake's default sun
+/// and the demo's. Not every sun meets 0.02 here either: at K 1.0 the sun (-0.8, 0.1, 0.3),
+/// nearly parallel to a grid plane, gives 0.021 on frame 90 (see `optical_depth`'s docs).
+#[test]
+fn sweep_matches_ray_march_on_the_cumulus_sample() {
+    for file in ["fluid_data_0060.vdb", "fluid_data_0090.vdb"] {
+        check("mantaflow-cumulus", file, [0.45, -0.3, 0.84], 0.9);
+        check("mantaflow-cumulus", file, [-0.5, 0.45, 0.74], 0.9);
+    }
+}

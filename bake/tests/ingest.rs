@@ -114,8 +114,8 @@ fn rel_close(a: f64, b: f64, rel: f64) -> bool {
 }
 
 /// Checks every frame of a sample against its README row, the union box against the union of
-/// the README boxes, and the source hashes against the files.
-fn check_sample(set: &str, expected_frames: usize) -> Sequence {
+/// the README boxes, the voxel size, and the source hashes against the files.
+fn check_sample(set: &str, expected_frames: usize, voxel: f64) -> Sequence {
     let rows = readme_rows(set);
     assert_eq!(rows.len(), expected_frames, "README table rows");
     let paths = expand_inputs(&[samples(set).to_string_lossy().into_owned()]).unwrap();
@@ -131,7 +131,11 @@ fn check_sample(set: &str, expected_frames: usize) -> Sequence {
 
     let seq = load_sequence(&paths, &IngestOptions::default()).unwrap();
     assert_eq!(seq.frames.len(), expected_frames);
-    assert_eq!(seq.voxel_size, [0.125; 3]);
+    assert!(
+        seq.voxel_size.iter().all(|&v| rel_close(v, voxel, 1e-6)),
+        "voxel size {:?}, want {voxel}",
+        seq.voxel_size
+    );
     // Mantaflow writes a UniformScaleMap (no translation) and background 0.
     assert_eq!((seq.translation, seq.background), ([0.0; 3], 0.0));
     assert!(seq.warnings.is_empty(), "{:?}", seq.warnings);
@@ -198,7 +202,7 @@ fn dist(a: &[f32], b: &[f32]) -> f64 {
 /// mantaflow-steady: BLOSC, half precision, 60 frames of a 32x32x48 domain.
 #[test]
 fn mantaflow_steady_matches_readme() {
-    let seq = check_sample("mantaflow-steady", 60);
+    let seq = check_sample("mantaflow-steady", 60, 0.125);
     // The README's stated union box and shape.
     assert_eq!(seq.union_box, Some(([1, 1, 1], [28, 30, 18])));
     assert_eq!(seq.dims, [28, 30, 18]);
@@ -238,7 +242,7 @@ fn mantaflow_steady_matches_readme() {
 /// mantaflow-plume: ZIP (fog grids stored uncompressed), full float, 45 frames.
 #[test]
 fn mantaflow_plume_matches_readme() {
-    let seq = check_sample("mantaflow-plume", 45);
+    let seq = check_sample("mantaflow-plume", 45, 0.125);
     assert_eq!(seq.union_box, Some(([1, 1, 1], [30, 30, 38])));
     // The README's vdb-rs check on fluid_data_0040.vdb: sum = 1999.905333.
     let i = seq
@@ -248,6 +252,18 @@ fn mantaflow_plume_matches_readme() {
         .unwrap();
     let sum: f64 = seq.frames[i].iter().map(|&v| v as f64).sum();
     assert!(rel_close(sum, 1999.905333, 1e-8), "sum {sum}");
+}
+
+/// mantaflow-cumulus: the steady scene at a finer resolution (53x53x80, voxel 0.075), BLOSC,
+/// half precision, 60 frames.
+#[test]
+fn mantaflow_cumulus_matches_readme() {
+    let seq = check_sample("mantaflow-cumulus", 60, 0.075);
+    assert_eq!(
+        seq.dims,
+        [46, 51, 29],
+        "the union box of the README's frame boxes"
+    );
 }
 
 fn one(path: &Path, grid: &str) -> Result<Sequence, IngestError> {

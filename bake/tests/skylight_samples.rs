@@ -50,3 +50,10 @@ fn skylight_matches_ray_march_on_the_plume_sample() {
     check("mantaflow-plume", "fluid_data_0050.vdb", n, 1.0);
     check("mantaflow-plume", "fluid_data_0030.vdb", 16, 1.0);
 }
+
+#[test]
+fn skylight_matches_ray_march_on_the_cumulus_sample() {
+    let n = (DEFAULT_SKYLIGHT as usize).max(8);
+    check("mantaflow-cumulus", "fluid_data_0090.vdb", n, 0.9);
+    check("mantaflow-cumulus", "fluid_data_0060.vdb", 16, 0.9);
+}

@@ -158,7 +158,13 @@ fn samples_dir() -> Option<PathBuf> {
 /// `CLOUDLOOP_BENCH_SKY_SAMPLES` (colon-separated).
 fn sky_samples() -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = samples_dir()
-        .map(|d| vec![d.join("mantaflow-steady"), d.join("mantaflow-plume")])
+        .map(|d| {
+            ["mantaflow-steady", "mantaflow-plume", "mantaflow-cumulus"]
+                .map(|s| d.join(s))
+                .into_iter()
+                .filter(|p| p.is_dir())
+                .collect()
+        })
         .unwrap_or_default();
     if let Some(extra) = std::env::var_os("CLOUDLOOP_BENCH_SKY_SAMPLES") {
         v.extend(std::env::split_paths(&extra).filter(|p| p.is_dir()));

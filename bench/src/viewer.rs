@@ -130,7 +130,7 @@ fn cpu_render(pkg: &Path) -> anyhow::Result<f64> {
 const SYNTH_FRAMES: usize = 12;
 
 /// The section on its own inputs: a 128³ synthetic package (baked here) and the shipped
-/// sample `mantaflow-steady` when `samples` has it.
+/// samples `mantaflow-steady` and `mantaflow-cumulus` that `samples` has.
 pub fn run(r: &mut Report, bake: &Path, tmp: &Path, samples: Option<&Path>) -> anyhow::Result<()> {
     let bin = child::sibling_binary("cloudloop-view").ok();
     let side = 128;
@@ -139,10 +139,13 @@ pub fn run(r: &mut Report, bake: &Path, tmp: &Path, samples: Option<&Path>) -> a
     let synth = tmp.join("viewer-128.cloudloop");
     child::bake(bake, &paths, &synth, &child::raw_args([side; 3]))?;
     let mut packages = vec![(format!("synthetic {SYNTH_FRAMES} x {side}^3"), synth)];
-    if let Some(dir) = samples {
-        let steady = tmp.join("viewer-steady.cloudloop");
-        child::bake(bake, &[dir.join("mantaflow-steady")], &steady, &[])?;
-        packages.push(("samples/mantaflow-steady".into(), steady));
+    for name in ["mantaflow-steady", "mantaflow-cumulus"] {
+        let Some(src) = samples.map(|d| d.join(name)).filter(|p| p.is_dir()) else {
+            continue;
+        };
+        let pkg = tmp.join(format!("viewer-{name}.cloudloop"));
+        child::bake(bake, &[src], &pkg, &[])?;
+        packages.push((format!("samples/{name}"), pkg));
     }
     section(r, bin, &packages)
 }
