@@ -108,7 +108,7 @@ pub fn run_measured(cmd: &mut Command) -> anyhow::Result<ChildRun> {
     })
 }
 
-/// `VmHWM` of a /proc/<pid>/status text, bytes.
+/// `VmHWM` of a `/proc/<pid>/status` text, bytes.
 fn vm_hwm(status: &str) -> Option<u64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;

@@ -180,7 +180,7 @@ typedef struct cl_frame {
   uint32_t dims[3];
   // 8 or 16 (16-bit planes are little-endian uint16), for both planes.
   uint32_t bits;
-  // Quantized density plane, dims[0]*dims[1]*dims[2] values.
+  // Quantized density plane, `dims[0]*dims[1]*dims[2]` values.
   const void *density;
   // Quantized sun attenuation L (eq. 3) plane, same layout.
   const void *attenuation;
@@ -192,7 +192,7 @@ typedef struct cl_frame {
 // A quantized plane of an extra channel (`cl_player_channel`): valid until the next call on
 // the player.
 typedef struct cl_plane {
-  // dims[0]*dims[1]*dims[2] values, z-major, x fastest.
+  // `dims[0]*dims[1]*dims[2]` values, z-major, x fastest.
   const void *data;
   // 8 or 16 (16-bit planes are little-endian uint16).
   uint32_t bits;
@@ -262,7 +262,7 @@ int cl_package_get_info(const struct cl_package *pkg,
 // Decode source frame `frame`, channel `channel` (0 density, 1 attenuation, 2 skylight where
 // the package has it) as stored
 // (quantized, `bits` per value, z-major, x fastest) into `out`, which holds `bytes` bytes:
-// exactly dims[0]*dims[1]*dims[2]*bits/8, else `CL_ERR_SIZE`. For crossfading on the GPU:
+// exactly `dims[0]*dims[1]*dims[2]*bits/8`, else `CL_ERR_SIZE`. For crossfading on the GPU:
 // upload sources `a` and `b` of each `cl_frame` and blend with its `w` in the shader. Checks
 // the chunks' checksums (`CL_ERR_DAMAGED`).
 //
@@ -308,7 +308,7 @@ int cl_player_next(struct cl_player *player, struct cl_frame *out);
 
 // Advance the stream by one frame exactly like `cl_player_next`, and write the dequantized
 // density and attenuation (value = stored * scale) into the caller's buffers, each `voxels`
-// floats (dims[0]*dims[1]*dims[2], z-major, x fastest). `CL_ERR_SIZE` (without advancing) if
+// floats (`dims[0]*dims[1]*dims[2]`, z-major, x fastest). `CL_ERR_SIZE` (without advancing) if
 // `voxels` is not the frame's voxel count.
 //
 // # Safety
@@ -327,7 +327,7 @@ int cl_player_next_f32(struct cl_player *player, float *density, float *attenuat
 int cl_player_channel(const struct cl_player *player, uint32_t kind, struct cl_plane *out);
 
 // Like `cl_player_channel`, dequantized (value = stored * scale) into `out`, `voxels` floats
-// (dims[0]*dims[1]*dims[2]), else `CL_ERR_SIZE`.
+// (`dims[0]*dims[1]*dims[2]`), else `CL_ERR_SIZE`.
 //
 // # Safety
 // `player` is NULL or a live handle; `out` is NULL or holds `voxels` writable floats.

@@ -4,13 +4,13 @@
 //! crate by cbindgen, committed, checked by `tests/header.rs`) is the contract. The entry points
 //! are thin: they check pointers and sizes, call [`cloudloop_player::Player`] and
 //! [`cloudloop_format::Package`], and turn every failure into an error code plus a thread-local
-//! message (`cl_last_error`). Each one runs inside [`error::guard`], which catches panics, so no
+//! message (`cl_last_error`). Each one runs inside `error::guard`, which catches panics, so no
 //! Rust unwind crosses the boundary.
 //!
 //! Code map: `error` (codes, last error, the guard), `package` (`cl_package_*`), `player`
 //! (`cl_player_*`, `cl_frame`). The `unsafe` of this crate is the raw-pointer boundary itself:
-//! the `unsafe extern "C"` entry points and the dereferences in [`deref`], [`deref_mut`],
-//! [`c_path`] and the two slice constructions of `cl_player_next_f32`.
+//! the `unsafe extern "C"` entry points and the dereferences in `deref`, `deref_mut`,
+//! `c_path` and the two slice constructions of `cl_player_next_f32`.
 
 #![allow(non_camel_case_types)] // the C names are the contract (cl_package, cl_frame, ...)
 

@@ -222,7 +222,7 @@ fn describe(p: &Package) -> cl_package_info {
 /// Decode source frame `frame`, channel `channel` (0 density, 1 attenuation, 2 skylight where
 /// the package has it) as stored
 /// (quantized, `bits` per value, z-major, x fastest) into `out`, which holds `bytes` bytes:
-/// exactly dims[0]*dims[1]*dims[2]*bits/8, else `CL_ERR_SIZE`. For crossfading on the GPU:
+/// exactly `dims[0]*dims[1]*dims[2]*bits/8`, else `CL_ERR_SIZE`. For crossfading on the GPU:
 /// upload sources `a` and `b` of each `cl_frame` and blend with its `w` in the shader. Checks
 /// the chunks' checksums (`CL_ERR_DAMAGED`).
 ///

@@ -37,7 +37,7 @@ pub const CL_CHANNEL_SKYLIGHT: u32 = 128;
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct cl_plane {
-    /// dims[0]*dims[1]*dims[2] values, z-major, x fastest.
+    /// `dims[0]*dims[1]*dims[2]` values, z-major, x fastest.
     pub data: *const c_void,
     /// 8 or 16 (16-bit planes are little-endian uint16).
     pub bits: u32,
@@ -89,7 +89,7 @@ pub struct cl_frame {
     pub dims: [u32; 3],
     /// 8 or 16 (16-bit planes are little-endian uint16), for both planes.
     pub bits: u32,
-    /// Quantized density plane, dims[0]*dims[1]*dims[2] values.
+    /// Quantized density plane, `dims[0]*dims[1]*dims[2]` values.
     pub density: *const c_void,
     /// Quantized sun attenuation L (eq. 3) plane, same layout.
     pub attenuation: *const c_void,
@@ -284,7 +284,7 @@ pub unsafe extern "C" fn cl_player_next(player: *mut cl_player, out: *mut cl_fra
 
 /// Advance the stream by one frame exactly like `cl_player_next`, and write the dequantized
 /// density and attenuation (value = stored * scale) into the caller's buffers, each `voxels`
-/// floats (dims[0]*dims[1]*dims[2], z-major, x fastest). `CL_ERR_SIZE` (without advancing) if
+/// floats (`dims[0]*dims[1]*dims[2]`, z-major, x fastest). `CL_ERR_SIZE` (without advancing) if
 /// `voxels` is not the frame's voxel count.
 ///
 /// # Safety
@@ -364,7 +364,7 @@ pub unsafe extern "C" fn cl_player_channel(
 }
 
 /// Like `cl_player_channel`, dequantized (value = stored * scale) into `out`, `voxels` floats
-/// (dims[0]*dims[1]*dims[2]), else `CL_ERR_SIZE`.
+/// (`dims[0]*dims[1]*dims[2]`), else `CL_ERR_SIZE`.
 ///
 /// # Safety
 /// `player` is NULL or a live handle; `out` is NULL or holds `voxels` writable floats.

@@ -196,7 +196,7 @@ pub struct ChunkRecord {
     pub offset: u64,
     /// Stored (possibly compressed) length.
     pub stored_len: u32,
-    /// Decoded length: slices × dims[0] × dims[1] × bytes per voxel.
+    /// Decoded length: slices × `dims[0]` × `dims[1]` × bytes per voxel.
     pub raw_len: u32,
     /// CRC-32 of the stored bytes.
     pub crc: u32,

@@ -20,14 +20,14 @@
 //! A plain min-sum DP cannot order `(max, sum)` pairs, and one DP per start node costs
 //! `O(N·K·E)` (≈ 5·10⁹ steps for n = L = 2000, m = 5). Instead:
 //!
-//! 1. **Existence, all starts at once** ([`Graph::closed_lengths`]): `R_t[v]` is the bitset of
+//! 1. **Existence, all starts at once** (`Graph::closed_lengths`): `R_t[v]` is the bitset of
 //!    start nodes with a walk of `t` edges to `v`; `R_0[v] = {v}`, `R_{t+1}[w] = ⋃ R_t[u]` over
 //!    the edges `u -> w` allowed by a cost threshold τ. A closed walk of length t exists iff some
 //!    `v ∈ R_t[v]`. `O(K_max·E·W)` word operations per threshold, every length of the range at
 //!    once.
 //! 2. **Bottleneck**: binary search over the sorted distinct leap costs for the smallest τ* that
 //!    admits a closed walk of a length in range: `O(log E)` passes of step 1.
-//! 3. **Min-sum at τ*** ([`Graph::min_sum_from`]): every closed walk contains an edge that does
+//! 3. **Min-sum at τ*** (`Graph::min_sum_from`): every closed walk contains an edge that does
 //!    not go forward (a no leap advances by m, so returning needs a leap back), and its smallest
 //!    node `s` is entered by such an edge. So only the heads `s` of backward edges at τ* that
 //!    step 1 marks as closing are starts, and the DP from `s` stays on nodes `>= s` (each

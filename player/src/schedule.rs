@@ -269,7 +269,7 @@ impl Schedule {
         })
     }
 
-    /// The loop length in output frames of a [`Schedule::looped`] schedule (it repeats with this
+    /// The loop length in output frames of a `Schedule::looped` schedule (it repeats with this
     /// period); `None` for the random walk.
     pub fn loop_length(&self) -> Option<u64> {
         (!self.script.is_empty()).then(|| self.script.len() as u64 * self.m as u64)

@@ -19,7 +19,7 @@
 //!   [upper nodes][lower nodes][leaves]` — breadth-first (`GridFlags::IsBreadthFirst`).
 //!   `GridData`: magic, checksum, version, flags (`HasBBox | HasMinMax | HasAverage |
 //!   HasStdDeviation | IsBreadthFirst`), grid index 0 and count 1 (one grid per buffer), grid
-//!   size, name[256], `Map` (264 B: float 3×3 matrix, its inverse, translation, taper; then the
+//!   size, `name[256]`, `Map` (264 B: float 3×3 matrix, its inverse, translation, taper; then the
 //!   same in double; matrices row-major with `world = M·ijk + t`, `matMult`), world bbox (the
 //!   8 mapped corners of the index bbox with max + 1, `GridStats::process`), voxel size,
 //!   `GridClass::FogVolume` (2), `GridType::Float` (1), blind data offset/count 0.

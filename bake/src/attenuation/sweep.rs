@@ -39,7 +39,7 @@ use super::{check_arrays, unit_sun};
 /// ns/voxel, sweep + exp on avx512 5.0 ns/voxel, 35-40× a memcpy of the volume; 15× would need
 /// its FP add pipes busy 66-87% of the time, about 2-3× what it achieves (BENCHMARKS.md).
 ///
-/// Accuracy against the fine ray march ([`optical_depth_raymarch`], max |ΔL| in the tests): for
+/// Accuracy against the fine ray march ([`optical_depth_raymarch`](super::optical_depth_raymarch), max |ΔL| in the tests): for
 /// axis-aligned and exactly diagonal suns the rays pass through the voxel centres and the result
 /// is exact up to rounding (< 1e-4); for oblique suns ≤ 0.01 on smooth random fields, ≈ 0.015 on
 /// a uniform sphere, a slab and white noise. The limit is features thinner than the stencil: a

@@ -6,7 +6,7 @@
 //!   (default), a CRC-32 check of the plane's chunks the first time they are shown
 //!   ([`Package::check_chunk`] remembers a chunk that passed while the file is unchanged).
 //! * zstd (or mixed) planes are decoded chunk by chunk, in parallel, into reusable buffers with
-//!   one reusable [`Decoder`] per chunk slot; decoding checks each chunk's CRC.
+//!   one reusable [`cloudloop_format::Decoder`] per chunk slot; decoding checks each chunk's CRC.
 //! * Crossfades blend the two sources' quantized bytes ([`crate::blend`]): density by eq. 2,
 //!   attenuation by eq. 6 (linear, default) or eq. 5 ([`BlendMode::Exact`]).
 //!
