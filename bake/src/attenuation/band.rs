@@ -18,7 +18,7 @@
 
 use rayon::prelude::*;
 
-use super::sweep::{catmull_rom, AdvanceRow, InterpolateRow, Out, Sweep, PAD, X_BLOCK};
+use super::sweep::{catmull_rom, AdvanceRow, InterpolateRow, Out, SumRows, Sweep, PAD, X_BLOCK};
 
 /// Window rows `[j0, j1)` that the band of voxel rows `v0..v1` advances at slice `k`.
 fn band_rows(geo: &Sweep, k: usize, v0: usize, v1: usize) -> (usize, usize) {
@@ -115,6 +115,9 @@ pub(super) fn sweep_band(
     let pw = n_u + 2 * PAD;
     let slots = block + 1;
     let mut src = vec![0.0f32; (n_v + 2 * PAD) * slots * pw];
+    // The midpoint's rows: slices k-1 and k summed ([`SumRows`]), layout [padded row][column].
+    // The rows outside the grid stay zero, like those of `src`.
+    let mut sums = vec![0.0f32; (n_v + 2 * PAD) * pw];
     let mut out_block = vec![0.0f32; if block > 1 { rows * block * n_u } else { 0 }];
     // Ray state G = τ_ray(k) + K·ℓ/6·ρ(k) (the slice-k term of the next Simpson step), one
     // lattice row per ray row, phase-major within a row (see Lattice).
@@ -168,6 +171,18 @@ pub(super) fn sweep_band(
             }
         }
 
+        // Every padded row a window row of this slice samples at the midpoint is either in
+        // `src_rows` (summed here) or outside the grid (zero in both buffers).
+        let (lo, hi) = src_rows(band_rows(geo, k, v0, v1));
+        cloudloop_isa::dispatch(SumRows {
+            src: &src,
+            rows: lo..hi.max(lo),
+            slots,
+            prev: (k + slots - 1) % slots,
+            now: k % slots,
+            pw,
+            sum: &mut sums,
+        });
         let (tu, tv) = (lu.taps(k), lv.taps(k));
         let su = lu.window_start(k);
         let g_start = lv.window_start(k);
@@ -180,16 +195,8 @@ pub(super) fn sweep_band(
             // Padded row r of the slice swept at step `step` (k - 1 as k + slots - 1: same slot).
             let slice_row = |r: usize, step: usize| &src[(r * slots + step % slots) * pw..][..pw];
             let ((rm, fm), (rn, fr)) = (tv[0][p], tv[1][p]);
-            let prev = k + slots - 1;
-            let mid_rows = (
-                [
-                    slice_row(q + rm, prev),
-                    slice_row(q + rm, k),
-                    slice_row(q + rm + 1, prev),
-                    slice_row(q + rm + 1, k),
-                ],
-                fm,
-            );
+            let sum_row = |r: usize| &sums[r * pw..][..pw];
+            let mid_rows = (sum_row(q + rm), sum_row(q + rm + 1), fm);
             let now_rows = (slice_row(q + rn, k), slice_row(q + rn + 1, k), fr);
             let t = &mut ring[(j % 4) * ru * nq..][..ru * nq];
             cloudloop_isa::dispatch(AdvanceRow {

@@ -262,14 +262,14 @@ impl Sweep {
 }
 
 /// One window row's step ([`cloudloop_isa::Kernel`], compiled per ISA with the same operations):
-/// blend each sample kind's two slice rows vertically into `blend` (the midpoint's rows are the
-/// sums of slices k-1 and k: `mid = [lo k-1, lo k, hi k-1, hi k]` and its `fr`; the slice-k
-/// sample's `now = (lo, hi, fr)`), then [`advance_rays`].
+/// blend each sample kind's two slice rows vertically into `blend` (the midpoint's rows are
+/// [`SumRows`] of slices k-1 and k: `mid_rows = (lo, hi, fr)`; the slice-k sample's
+/// `now_rows = (lo, hi, fr)`), then [`advance_rays`].
 pub(super) struct AdvanceRow<'a> {
     pub(super) g: &'a mut [f32],
     pub(super) t: &'a mut [f32],
     pub(super) blend: &'a mut [f32],
-    pub(super) mid_rows: ([&'a [f32]; 4], f32),
+    pub(super) mid_rows: (&'a [f32], &'a [f32], f32),
     pub(super) now_rows: (&'a [f32], &'a [f32], f32),
     pub(super) pw: usize,
     pub(super) nq: usize,
@@ -289,7 +289,7 @@ impl cloudloop_isa::Kernel for AdvanceRow<'_> {
             g,
             t,
             blend,
-            mid_rows: ([pl, cl, ph, ch], fm),
+            mid_rows: (ml, mh, fm),
             now_rows: (lo, hi, fr),
             pw,
             nq,
@@ -302,13 +302,50 @@ impl cloudloop_isa::Kernel for AdvanceRow<'_> {
         } = self;
         let (out_mid, out_now) = blend.split_at_mut(pw);
         let (gm, gr) = (1.0 - fm, 1.0 - fr);
-        for ((((o, &pl), &cl), &ph), &ch) in out_mid.iter_mut().zip(pl).zip(cl).zip(ph).zip(ch) {
-            *o = gm * (pl + cl) + fm * (ph + ch);
+        for ((o, &l), &h) in out_mid.iter_mut().zip(ml).zip(mh) {
+            *o = gm * l + fm * h;
         }
         for ((o, &l), &h) in out_now[..pw].iter_mut().zip(lo).zip(hi) {
             *o = gr * l + fr * h;
         }
         advance_rays(g, t, blend, pw, nq, wq, ru, su, cols, mid, end);
+    }
+}
+
+/// The padded rows of slices k-1 and k summed, element by element, into `sum` (one slice of
+/// rows, `prev`, `now` and `sum` in the same `[row][column]` layout with `pw` columns per row,
+/// `ring` rows apart in the source): the midpoint sample's rows, computed once per slice row
+/// instead of once per window row that reads them (four per row at R = 4).
+pub(super) struct SumRows<'a> {
+    pub(super) src: &'a [f32],
+    pub(super) rows: std::ops::Range<usize>,
+    pub(super) slots: usize,
+    pub(super) prev: usize,
+    pub(super) now: usize,
+    pub(super) pw: usize,
+    pub(super) sum: &'a mut [f32],
+}
+
+impl cloudloop_isa::Kernel for SumRows<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let SumRows {
+            src,
+            rows,
+            slots,
+            prev,
+            now,
+            pw,
+            sum,
+        } = self;
+        for r in rows {
+            let row = &src[r * slots * pw..][..slots * pw];
+            let (a, b) = (&row[prev * pw..][..pw], &row[now * pw..][..pw]);
+            for ((o, &a), &b) in sum[r * pw..][..pw].iter_mut().zip(a).zip(b) {
+                *o = a + b;
+            }
+        }
     }
 }
 
