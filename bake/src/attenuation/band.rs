@@ -15,10 +15,19 @@
 //! interpolated by the same operations as in a single sweep, so the result does not depend on the
 //! split. The price: the rays drifting into a band from its neighbour are advanced by both (a
 //! share of about `n_a·|d_v| / (2·n_v)`); the split points balance that work.
+//!
+//! Empty space is skipped without changing a bit (tested against the sweep without skips): the
+//! pass that sums slices k-1 and k for the midpoint marks the rows holding a value other than ±0,
+//! a window row none of whose four sample rows is marked is not stepped (`carry_rays`), and a
+//! voxel row none of whose four window rows was ever stepped with a non-zero sample gets τ = 0
+//! (L = 1) without the interpolation.
 
 use rayon::prelude::*;
 
-use super::sweep::{catmull_rom, AdvanceRow, InterpolateRow, Out, SumRows, Sweep, PAD, X_BLOCK};
+use super::sweep::{
+    carry_rays, catmull_rom, AdvanceRow, InterpolateRow, Out, SumRows, Sweep, LIVE_NOW, LIVE_SUM,
+    PAD, X_BLOCK,
+};
 
 /// Window rows `[j0, j1)` that the band of voxel rows `v0..v1` advances at slice `k`.
 fn band_rows(geo: &Sweep, k: usize, v0: usize, v1: usize) -> (usize, usize) {
@@ -118,6 +127,13 @@ pub(super) fn sweep_band(
     // The midpoint's rows: slices k-1 and k summed ([`SumRows`]), layout [padded row][column].
     // The rows outside the grid stay zero, like those of `src`.
     let mut sums = vec![0.0f32; (n_v + 2 * PAD) * pw];
+    // Per padded row, which of its `sums` and slice-k values are not all ±0 ([`SumRows`]); the
+    // rows outside the grid stay 0.
+    let mut live = vec![0u8; n_v + 2 * PAD];
+    // Per lattice row: has a step with a sample other than ±0 reached it yet? Until then its
+    // rays' τ are all +0. And the same for the window rows in the ring's slots.
+    let mut lit = vec![false; lv.width];
+    let mut lit_slot = [false; 4];
     let mut out_block = vec![0.0f32; if block > 1 { rows * block * n_u } else { 0 }];
     // Ray state G = τ_ray(k) + K·ℓ/6·ρ(k) (the slice-k term of the next Simpson step), one
     // lattice row per ray row, phase-major within a row (see Lattice).
@@ -182,6 +198,7 @@ pub(super) fn sweep_band(
             now: k % slots,
             pw,
             sum: &mut sums,
+            live: &mut live,
         });
         let (tu, tv) = (lu.taps(k), lv.taps(k));
         let su = lu.window_start(k);
@@ -195,25 +212,35 @@ pub(super) fn sweep_band(
             // Padded row r of the slice swept at step `step` (k - 1 as k + slots - 1: same slot).
             let slice_row = |r: usize, step: usize| &src[(r * slots + step % slots) * pw..][..pw];
             let ((rm, fm), (rn, fr)) = (tv[0][p], tv[1][p]);
-            let sum_row = |r: usize| &sums[r * pw..][..pw];
-            let mid_rows = (sum_row(q + rm), sum_row(q + rm + 1), fm);
-            let now_rows = (slice_row(q + rn, k), slice_row(q + rn + 1, k), fr);
             let t = &mut ring[(j % 4) * ru * nq..][..ru * nq];
-            cloudloop_isa::dispatch(AdvanceRow {
-                g: &mut g[(g_start + j) * g_row..][..g_row],
-                t,
-                blend: &mut blend,
-                mid_rows,
-                now_rows,
-                pw,
-                nq,
-                wq: lu.phase_len(),
-                ru,
-                su,
-                cols: &tu,
-                mid,
-                end,
-            });
+            let g = &mut g[(g_start + j) * g_row..][..g_row];
+            let wq = lu.phase_len();
+            // Empty space (most of a real cloud's box): no sample of this row is other than ±0,
+            // and the step leaves every ray as it is.
+            let samples = (live[q + rm] | live[q + rm + 1]) & LIVE_SUM
+                | (live[q + rn] | live[q + rn + 1]) & LIVE_NOW;
+            lit[g_start + j] |= samples != 0;
+            lit_slot[j % 4] = lit[g_start + j];
+            if samples == 0 && geo.skip_empty {
+                carry_rays(g, t, nq, wq, ru, su);
+            } else {
+                let sum_row = |r: usize| &sums[r * pw..][..pw];
+                cloudloop_isa::dispatch(AdvanceRow {
+                    g,
+                    t,
+                    blend: &mut blend,
+                    mid_rows: (sum_row(q + rm), sum_row(q + rm + 1), fm),
+                    now_rows: (slice_row(q + rn, k), slice_row(q + rn + 1, k), fr),
+                    pw,
+                    nq,
+                    wq,
+                    ru,
+                    su,
+                    cols: &tu,
+                    mid,
+                    end,
+                });
+            }
             // Window rows R(v + 2) - 2 ..= R(v + 2) + 1 done: voxel row v.
             if (j + rv - 1) % rv != 0 || j < 2 * rv + 1 {
                 continue;
@@ -233,6 +260,12 @@ pub(super) fn sweep_band(
                     &mut planes[(v - v0) * nx * ny + c * geo.stride_a..][..n_u]
                 }
             };
+            if lit_slot == [false; 4] && geo.skip_empty {
+                // Every τ around the row is +0, and so is their interpolation (the clamp to the
+                // middle rays' range turns a -0 from a negative weight into +0): τ = 0, L = 1.
+                dst.fill(if what == Out::Transmittance { 1.0 } else { 0.0 });
+                continue;
+            }
             cloudloop_isa::dispatch(InterpolateRow {
                 rows,
                 cu,
@@ -302,7 +335,67 @@ pub(super) fn sweep(density: &[f32], dims: [usize; 3], geo: &Sweep, what: Out, t
 
 #[cfg(test)]
 mod tests {
-    use super::super::optical_depth_refined;
+    use super::super::sweep::{Out, Sweep};
+    use super::super::{optical_depth_refined, unit_sun};
+
+    #[test]
+    fn skipping_empty_space_does_not_change_the_bits() {
+        // Blobs in empty space (with a -0 and isolated voxels), every dominant axis and sign,
+        // coarser lattices, both outputs: the sweep with its skips against the sweep without.
+        let mut seed = 17u64;
+        let mut unit = || {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut skipped_somewhere = false;
+        for dims in [[37usize, 29, 23], [16, 40, 9], [40, 12, 30], [1, 3, 7]] {
+            let [nx, ny, nz] = dims;
+            let mut d = vec![0f32; nx * ny * nz];
+            for _ in 0..4 {
+                let c = [0, 1, 2].map(|a| unit() * dims[a] as f32);
+                let r = 1.0 + 4.0 * unit();
+                for (i, v) in d.iter_mut().enumerate() {
+                    let p = [i % nx, i / nx % ny, i / (nx * ny)];
+                    let q: f32 = (0..3).map(|a| ((p[a] as f32 - c[a]) / r).powi(2)).sum();
+                    if q < 1.0 {
+                        *v += 1.0 - q;
+                    }
+                }
+            }
+            let last = d.len() - 1;
+            (d[0], d[last / 2], d[last]) = (0.7, -0.0, 2.0);
+            for sun in [
+                [0.3f32, -0.5, 0.81],
+                [-0.81, 0.5, 0.3],
+                [0.2, 0.9, -0.3],
+                [0.5, -0.95, 0.1],
+                [0.0, 0.0, 1.0],
+            ] {
+                for refine in [[4, 4], [2, 3]] {
+                    for what in [Out::Depth, Out::Transmittance] {
+                        let run = |skip_empty| {
+                            let mut geo = Sweep::new(dims, unit_sun("test", sun), 2.0, refine);
+                            geo.skip_empty = skip_empty;
+                            let mut out = vec![f32::NAN; d.len()];
+                            super::sweep(&d, dims, &geo, what, &mut out);
+                            out.iter().map(|t| t.to_bits()).collect::<Vec<_>>()
+                        };
+                        let with = run(true);
+                        assert!(
+                            with == run(false),
+                            "{dims:?} {sun:?} {refine:?} {what:?}: the skips change the bits"
+                        );
+                        let none = if what == Out::Depth { 0.0f32 } else { 1.0 };
+                        skipped_somewhere |= with.contains(&none.to_bits());
+                    }
+                }
+            }
+        }
+        // τ exactly 0 (L exactly 1) where no ray crossed density: the skipped interpolations.
+        assert!(skipped_somewhere, "no empty space reached");
+    }
 
     #[test]
     fn the_split_does_not_change_the_bits() {

@@ -34,7 +34,9 @@ use super::{check_arrays, unit_sun};
 /// after its four ray rows (from a ring buffer in L1). The rays drifting across a band boundary
 /// are advanced by both bands; the result does not depend on the split (tested). The buffers
 /// are a few slices in size per band (the ray lattice at most ~4 slices for a diagonal sun),
-/// nothing is allocated per voxel. Cost ≈ 2·REFINE² = 32 bilinear samples per voxel: measured
+/// nothing is allocated per voxel. Empty space costs little, with the same bits: a window row
+/// whose samples are all ±0 is not stepped (its rays keep their state, bit for bit), and
+/// a voxel row whose rays have all seen only zeros gets τ = 0 without the interpolation. Cost ≈ 2·REFINE² = 32 bilinear samples per voxel: measured
 /// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 4.7
 /// ns/voxel, sweep + exp on avx512 5.0 ns/voxel, 35-40× a memcpy of the volume; 15× would need
 /// its FP add pipes busy 66-87% of the time, about 2-3× what it achieves (BENCHMARKS.md).
@@ -227,10 +229,18 @@ pub(super) struct Sweep {
     /// mean) and K·ℓ/6 (each end).
     pub(super) simpson_mid: f32,
     pub(super) simpson_end: f32,
+    /// Skip the steps and interpolations that only see ±0 (`sweep_band`): always, but for the
+    /// test that compares the bits with and without.
+    pub(super) skip_empty: bool,
 }
 
 impl Sweep {
-    fn new(dims: [usize; 3], s: [f64; 3], extinction: f32, [ru, rv]: [usize; 2]) -> Sweep {
+    pub(super) fn new(
+        dims: [usize; 3],
+        s: [f64; 3],
+        extinction: f32,
+        [ru, rv]: [usize; 2],
+    ) -> Sweep {
         // Largest |s_a|, ties to the higher axis (contiguous slices).
         let mut a = 2;
         for axis in [1, 0] {
@@ -257,6 +267,7 @@ impl Sweep {
             lattice_v: Lattice::new(dims[v], s[v] * inv, dims[a], rv),
             simpson_mid: (kl / 3.0) as f32,
             simpson_end: (kl / 6.0) as f32,
+            skip_empty: true,
         }
     }
 }
@@ -312,10 +323,11 @@ impl cloudloop_isa::Kernel for AdvanceRow<'_> {
     }
 }
 
-/// The padded rows of slices k-1 and k summed, element by element, into `sum` (one slice of
-/// rows, `prev`, `now` and `sum` in the same `[row][column]` layout with `pw` columns per row,
-/// `ring` rows apart in the source): the midpoint sample's rows, computed once per slice row
-/// instead of once per window row that reads them (four per row at R = 4).
+/// The padded rows of slices k-1 and k summed, element by element, into `sum`: the midpoint
+/// sample's rows, computed once per slice row instead of once per window row that reads them
+/// (four per row at R = 4). `src` is the band's ring (`[row][slot][column]`, `slots` slots of
+/// `pw` columns), `sum` one slice `[row][column]`. Also marks in `live[row]` the rows that hold
+/// a value other than ±0: [`LIVE_SUM`] in the sum, [`LIVE_NOW`] in slice k's row.
 pub(super) struct SumRows<'a> {
     pub(super) src: &'a [f32],
     pub(super) rows: std::ops::Range<usize>,
@@ -324,7 +336,13 @@ pub(super) struct SumRows<'a> {
     pub(super) now: usize,
     pub(super) pw: usize,
     pub(super) sum: &'a mut [f32],
+    pub(super) live: &'a mut [u8],
 }
+
+/// [`SumRows`]'s mark of a row whose midpoint sum is not all ±0.
+pub(super) const LIVE_SUM: u8 = 1;
+/// [`SumRows`]'s mark of a row whose slice-k values are not all ±0.
+pub(super) const LIVE_NOW: u8 = 2;
 
 impl cloudloop_isa::Kernel for SumRows<'_> {
     type Output = ();
@@ -338,13 +356,21 @@ impl cloudloop_isa::Kernel for SumRows<'_> {
             now,
             pw,
             sum,
+            live,
         } = self;
+        // The OR of the bit patterns without the sign bit is 0 exactly when every value is ±0.
+        const MAGNITUDE: u32 = 0x7fff_ffff;
         for r in rows {
             let row = &src[r * slots * pw..][..slots * pw];
             let (a, b) = (&row[prev * pw..][..pw], &row[now * pw..][..pw]);
+            let (mut any_sum, mut any_now) = (0u32, 0u32);
             for ((o, &a), &b) in sum[r * pw..][..pw].iter_mut().zip(a).zip(b) {
                 *o = a + b;
+                any_sum |= o.to_bits();
+                any_now |= b.to_bits();
             }
+            let mark = |any: u32, flag: u8| if any & MAGNITUDE != 0 { flag } else { 0 };
+            live[r] = mark(any_sum, LIVE_SUM) | mark(any_now, LIVE_NOW);
         }
     }
 }
@@ -412,8 +438,7 @@ fn advance_rays(
     }
     let (mid_row, now_row) = blend[..2 * pw].split_at(pw);
     for (p, t) in t.chunks_exact_mut(nq).enumerate() {
-        let lattice = p + su;
-        let g = &mut g[(lattice % ru) * wq + lattice / ru..][..nq];
+        let g = &mut g[ray_offset(p, su, ru, wq)..][..nq];
         let (m0, m1, wm0, wm1) = tap(mid_row, cols[0][p], mid, nq);
         let (n0, n1, wn0, wn1) = tap(now_row, cols[1][p], end, nq);
         for (((((g, t), &m0), &m1), &n0), &n1) in g
@@ -429,6 +454,24 @@ fn advance_rays(
             *t = tv;
             *g = tv + now;
         }
+    }
+}
+
+/// Where the state of window ray `Q·R + p` (lattice ray `ρ = Q·R + p + su`) of a window row
+/// starts in its lattice row: `(ρ mod R)·wq + ρ div R` for Q = 0 (see [`advance_rays`]).
+#[inline(always)]
+fn ray_offset(p: usize, su: usize, ru: usize, wq: usize) -> usize {
+    let lattice = p + su;
+    (lattice % ru) * wq + lattice / ru
+}
+
+/// [`advance_rays`] for a window row whose samples are all ±0: each ray's `τ = G + 0 + 0` and
+/// `G = τ + 0` are `G` itself, bit for bit, so its τ is its state, copied. (`x + (±0) = x` for
+/// every finite x but -0, and G is never -0: it starts at +0, and a sum is -0 only when every
+/// addend is.)
+pub(super) fn carry_rays(g: &[f32], t: &mut [f32], nq: usize, wq: usize, ru: usize, su: usize) {
+    for (p, t) in t.chunks_exact_mut(nq).enumerate() {
+        t.copy_from_slice(&g[ray_offset(p, su, ru, wq)..][..nq]);
     }
 }
 
