@@ -35,22 +35,24 @@ use super::{check_arrays, unit_sun};
 /// are advanced by both bands; the result does not depend on the split (tested). The buffers
 /// are a few slices in size per band (the ray lattice at most ~4 slices for a diagonal sun),
 /// nothing is allocated per voxel. Empty space costs little, with the same bits: a window row
-/// whose samples are all ±0 is not stepped (its rays keep their state, bit for bit), and
-/// a voxel row whose rays have all seen only zeros gets τ = 0 without the interpolation. Cost ≈ 2·REFINE² = 32 bilinear samples per voxel: measured
-/// (`cloudloop-bench --only attenuation`, AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 4.7
-/// ns/voxel, sweep + exp on avx512 5.0 ns/voxel, 35-40× a memcpy of the volume; 15× would need
-/// its FP add pipes busy 66-87% of the time, about 2-3× what it achieves (BENCHMARKS.md).
+/// whose samples are all ±0 is not stepped (its rays keep their state, bit for bit), and a voxel
+/// row whose rays have all seen only zeros gets τ = 0 without the interpolation. Cost ≈
+/// 2·REFINE² = 32 bilinear samples per voxel: measured (`cloudloop-bench --only attenuation`,
+/// AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 4.7 ns/voxel, sweep + exp on avx512 5.0
+/// ns/voxel, 35-40× a memcpy of the volume; 15× would need its FP add pipes busy 66-87% of the
+/// time, about 2-3× what it achieves (BENCHMARKS.md).
 ///
-/// Accuracy against the fine ray march ([`optical_depth_raymarch`](super::optical_depth_raymarch), max |ΔL| in the tests): for
-/// axis-aligned and exactly diagonal suns the rays pass through the voxel centres and the result
-/// is exact up to rounding (< 1e-4); for oblique suns ≤ 0.01 on smooth random fields, ≈ 0.015 on
-/// a uniform sphere, a slab and white noise. The limit is features thinner than the stencil: a
-/// filament one voxel thick with τ ≈ 1 across it gives up to ≈ 0.035 at the edges of its shadow
-/// (≈ 0.08 at τ ≈ 3 per voxel), with a mean error below 1e-3. On the real Mantaflow samples
-/// (sharp, K 1–1.5) the four suns of `bake/tests/attenuation_samples.rs` give ≤ 0.017, but over
-/// 60 random sun directions the max |ΔL| per frame ranges 0.007–0.083 (half of 240 ≤ 0.02): the
-/// worst directions are nearly parallel to a grid plane (one in-slice drift `|s_u|/|s_a|` or
-/// `|s_v|/|s_a|` below ≈ 0.1), where the lattice drifts slowly across voxel centres.
+/// Accuracy against the fine ray march ([`optical_depth_raymarch`](super::optical_depth_raymarch),
+/// max |ΔL| in the tests): for axis-aligned and exactly diagonal suns the rays pass through the
+/// voxel centres and the result is exact up to rounding (< 1e-4); for oblique suns ≤ 0.01 on smooth
+/// random fields, ≈ 0.015 on a uniform sphere, a slab and white noise. The limit is features
+/// thinner than the stencil: a filament one voxel thick with τ ≈ 1 across it gives up to ≈ 0.035 at
+/// the edges of its shadow (≈ 0.08 at τ ≈ 3 per voxel), with a mean error below 1e-3. On the real
+/// Mantaflow samples (sharp, K 1–1.5) the four suns of `bake/tests/attenuation_samples.rs` give ≤
+/// 0.017, but over 60 random sun directions the max |ΔL| per frame ranges 0.007–0.083 (half of 240
+/// ≤ 0.02): the worst directions are nearly parallel to a grid plane (one in-slice drift
+/// `|s_u|/|s_a|` or `|s_v|/|s_a|` below ≈ 0.1), where the lattice drifts slowly across voxel
+/// centres.
 pub fn optical_depth(
     density: &[f32],
     dims: [usize; 3],
