@@ -338,17 +338,21 @@ mod tests {
     use super::super::sweep::{Out, Sweep};
     use super::super::{optical_depth_refined, unit_sun};
 
-    #[test]
-    fn skipping_empty_space_does_not_change_the_bits() {
-        // Blobs in empty space (with a -0 and isolated voxels), every dominant axis and sign,
-        // coarser lattices, both outputs: the sweep with its skips against the sweep without.
-        let mut seed = 17u64;
-        let mut unit = || {
+    /// A seeded stream of uniform values in [0, 1) (a 64-bit LCG's high bits).
+    fn uniform(mut seed: u64) -> impl FnMut() -> f32 {
+        move || {
             seed = seed
                 .wrapping_mul(6_364_136_223_846_793_005)
                 .wrapping_add(1_442_695_040_888_963_407);
             (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
+        }
+    }
+
+    #[test]
+    fn skipping_empty_space_does_not_change_the_bits() {
+        // Blobs in empty space (with a -0 and isolated voxels), every dominant axis and sign,
+        // coarser lattices, both outputs: the sweep with its skips against the sweep without.
+        let mut unit = uniform(17);
         let mut skipped_somewhere = false;
         for dims in [[37usize, 29, 23], [16, 40, 9], [40, 12, 30], [1, 3, 7]] {
             let [nx, ny, nz] = dims;
@@ -401,13 +405,7 @@ mod tests {
     fn the_split_does_not_change_the_bits() {
         // Bands of different sizes and counts (pools of 1, 2, 3 and 5 threads) on odd grids,
         // every dominant axis and sign, the x-blocked gather, coarser lattices.
-        let mut seed = 9u64;
-        let mut unit = || {
-            seed = seed
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut unit = uniform(9);
         for dims in [
             [37usize, 29, 23],
             [16, 40, 9],
