@@ -110,7 +110,7 @@ fn render_rejects_bad_options_cleanly() {
     assert!(err.contains("missing.cloudloop"), "{err}");
 }
 
-/// `make demo` (the README's main command) on the shipped sample, with fast settings.
+/// `make demo` (the README's main command) on the shipped cumulus sample, with fast settings.
 #[test]
 fn make_demo_runs_on_the_shipped_sample() {
     let dir = tempdir();
@@ -132,7 +132,7 @@ fn make_demo_runs_on_the_shipped_sample() {
         String::from_utf8_lossy(&status.stdout),
         String::from_utf8_lossy(&status.stderr)
     );
-    assert!(out.join("steady.cloudloop").is_file());
+    assert!(out.join("cloud.cloudloop").is_file());
     assert!(out.join("cloud.gif").is_file());
     let pngs = std::fs::read_dir(out.join("frames")).unwrap().count();
     assert_eq!(pngs, 12);
