@@ -1,6 +1,7 @@
 //! The plan: the inputs (with their content hashes), the bake options, the frame blocks and
 //! the stages, in `DIR/plan.json`. Every task output is stamped with the XXH3-64 of the plan
-//! file's bytes (returned by [`Plan::write`] and [`Plan::read`]), so a changed plan makes every earlier output stale.
+//! file's bytes (returned by [`Plan::write`] and [`Plan::read`]), so a changed plan makes every
+//! earlier output stale.
 
 use std::path::{Path, PathBuf};
 

@@ -71,8 +71,8 @@ impl TwoLobePhase {
 }
 
 /// The parameters of the multiple-scattering octaves (Wrenninge, *Oz: The Great and
-/// Volumetric*, 2013), see [`crate::shading::SampleShading::sun_octaves`]: octave `i` scatters with
-/// contribution `b^i`, sees the sun through the optical depth scaled by `a^i` and has the
+/// Volumetric*, 2013), see [`crate::shading::SampleShading::sun_octaves`]: octave `i` scatters
+/// with contribution `b^i`, sees the sun through the optical depth scaled by `a^i` and has the
 /// phase eccentricity scaled by `c^i`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Octaves {

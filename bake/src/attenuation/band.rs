@@ -131,9 +131,8 @@ pub(super) fn sweep_band(
     // rows outside the grid stay 0.
     let mut live = vec![0u8; n_v + 2 * PAD];
     // Per lattice row: has a step with a sample other than ±0 reached it yet? Until then its
-    // rays' τ are all +0. And the same for the window rows in the ring's slots.
+    // rays' τ are all +0.
     let mut lit = vec![false; lv.width];
-    let mut lit_slot = [false; 4];
     let mut out_block = vec![0.0f32; if block > 1 { rows * block * n_u } else { 0 }];
     // Ray state G = τ_ray(k) + K·ℓ/6·ρ(k) (the slice-k term of the next Simpson step), one
     // lattice row per ray row, phase-major within a row (see Lattice).
@@ -145,6 +144,7 @@ pub(super) fn sweep_band(
     let mut blend = vec![0.0f32; 2 * pw];
     let mut scratch = vec![0.0f32; 3 * ru * nq];
     let (mid, end) = (geo.simpson_mid, geo.simpson_end);
+    let wq = lu.phase_len();
     let slice_of = |k: usize| if geo.sun_positive { geo.n_a - 1 - k } else { k };
     // Padded slice rows that window rows [j0, j1) sample (rows q + 0..=3 of Q = q).
     let src_rows = |(j0, j1): (usize, usize)| {
@@ -214,13 +214,11 @@ pub(super) fn sweep_band(
             let ((rm, fm), (rn, fr)) = (tv[0][p], tv[1][p]);
             let t = &mut ring[(j % 4) * ru * nq..][..ru * nq];
             let g = &mut g[(g_start + j) * g_row..][..g_row];
-            let wq = lu.phase_len();
             // Empty space (most of a real cloud's box): no sample of this row is other than ±0,
             // and the step leaves every ray as it is.
             let samples = (live[q + rm] | live[q + rm + 1]) & LIVE_SUM
                 | (live[q + rn] | live[q + rn + 1]) & LIVE_NOW;
             lit[g_start + j] |= samples != 0;
-            lit_slot[j % 4] = lit[g_start + j];
             if samples == 0 && geo.skip_empty {
                 carry_rays(g, t, nq, wq, ru, su);
             } else {
@@ -260,7 +258,8 @@ pub(super) fn sweep_band(
                     &mut planes[(v - v0) * nx * ny + c * geo.stride_a..][..n_u]
                 }
             };
-            if lit_slot == [false; 4] && geo.skip_empty {
+            // The ring's four rows are window rows j - 3 ..= j.
+            if geo.skip_empty && !lit[g_start + j - 3..=g_start + j].contains(&true) {
                 // Every τ around the row is +0, and so is their interpolation (the clamp to the
                 // middle rays' range turns a -0 from a negative weight into +0): τ = 0, L = 1.
                 dst.fill(if what == Out::Transmittance { 1.0 } else { 0.0 });

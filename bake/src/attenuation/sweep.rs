@@ -38,9 +38,9 @@ use super::{check_arrays, unit_sun};
 /// whose samples are all ±0 is not stepped (its rays keep their state, bit for bit), and a voxel
 /// row whose rays have all seen only zeros gets τ = 0 without the interpolation. Cost ≈
 /// 2·REFINE² = 32 bilinear samples per voxel: measured (`cloudloop-bench --only attenuation`,
-/// AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 4.7 ns/voxel, sweep + exp on avx512 5.0
-/// ns/voxel, 35-40× a memcpy of the volume; 15× would need its FP add pipes busy 66-87% of the
-/// time, about 2-3× what it achieves (BENCHMARKS.md).
+/// AMD EPYC Zen 4, 2 threads, quiet) 128^3 sweep 3.7 ns/voxel, sweep + exp on avx512 4.0
+/// ns/voxel, 35-45× a memcpy of the volume; 15× would need its FP add pipes, load ports and store
+/// port 65-95% busy at once, about 3× what it achieves (BENCHMARKS.md).
 ///
 /// Accuracy against the fine ray march ([`optical_depth_raymarch`](super::optical_depth_raymarch),
 /// max |ΔL| in the tests): for axis-aligned and exactly diagonal suns the rays pass through the
