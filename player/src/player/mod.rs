@@ -75,6 +75,29 @@ pub struct PlayerOptions {
     pub threads: usize,
 }
 
+impl PlayerOptions {
+    /// Open the package at `path` the way [`Player::open_with`] does (with
+    /// [`PlayerOptions::read_mode`]): for a consumer that reads source frames itself
+    /// ([`SourcePlane`]), e.g. a renderer that blends crossfades on the GPU.
+    pub fn open_package(&self, path: impl AsRef<Path>) -> Result<Package, PlayerError> {
+        let options = OpenOptions {
+            mode: self.read_mode,
+            ..OpenOptions::default()
+        };
+        Ok(Package::open_with(path, options)?)
+    }
+
+    /// The seeded walk of `pkg` ([`PlayerOptions::seed`], [`PlayerOptions::start`]): the
+    /// schedule of the [`Player`] these options open on it, so a consumer that plays the
+    /// schedule itself shows the same frames.
+    pub fn schedule(&self, pkg: &Package) -> Result<Schedule, PlayerError> {
+        Schedule::for_package(pkg, self.seed, self.start).map_err(|source| PlayerError::Schedule {
+            path: pkg.path().to_path_buf(),
+            source,
+        })
+    }
+}
+
 impl Default for PlayerOptions {
     fn default() -> Self {
         PlayerOptions {
@@ -238,14 +261,7 @@ impl Player {
 
     /// Open the package at `path` (with `opts.read_mode`) and play it with `opts`.
     pub fn open_with(path: impl AsRef<Path>, opts: PlayerOptions) -> Result<Player, PlayerError> {
-        let pkg = Package::open_with(
-            path,
-            OpenOptions {
-                mode: opts.read_mode,
-                ..OpenOptions::default()
-            },
-        )?;
-        Player::from_package(pkg, opts)
+        Player::from_package(opts.open_package(path)?, opts)
     }
 
     /// Play an already open package.
@@ -255,12 +271,7 @@ impl Player {
 
     /// Play a package shared with other players (threads).
     pub fn from_shared(pkg: Arc<Package>, opts: PlayerOptions) -> Result<Player, PlayerError> {
-        let schedule = Schedule::for_package(&pkg, opts.seed, opts.start).map_err(|source| {
-            PlayerError::Schedule {
-                path: pkg.path().to_path_buf(),
-                source,
-            }
-        })?;
+        let schedule = opts.schedule(&pkg)?;
         Player::with_schedule(pkg, schedule, opts)
     }
 
