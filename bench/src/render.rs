@@ -11,8 +11,8 @@ use cloudloop_bake::ingest::{self, IngestOptions};
 use cloudloop_bake::{attenuation, pipeline};
 use cloudloop_player::{Player, PlayerOptions};
 use cloudloop_preview::{
-    self as render, display_to_srgb8, Camera, Lighting, RenderScratch, RenderSettings, ToneMap,
-    TwoLobePhase, Volume,
+    self as render, display_to_srgb8, view_for, Camera, Lighting, RenderScratch, RenderSettings,
+    ToneMap, TwoLobePhase, ViewOptions, Volume,
 };
 
 use crate::child;
@@ -88,14 +88,12 @@ pub fn workload(r: &mut Report, pkg: &Path, full: bool) -> anyhow::Result<()> {
     let t_dq = best_of(5, Duration::from_millis(100), || {
         cloudloop_player::blend::dequantize(&att_info, &att_bytes, &mut l)
     });
-    let settings = RenderSettings {
+    let view = ViewOptions {
         width: SIZE,
         height: SIZE,
-        sun_direction: meta.sun_direction,
-        extinction: meta.extinction,
-        ..RenderSettings::default()
+        ..ViewOptions::default()
     };
-    let cam = Camera::framing(dims, meta.voxel_size);
+    let (cam, settings) = view_for(&meta, &view);
     let vol = Volume {
         density: &density,
         dims,

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use cloudloop_player::{Player, PlayerOptions};
-use cloudloop_preview::{Camera, Lighting, RenderScratch, RenderSettings, Volume};
+use cloudloop_preview::{view_for, Lighting, RenderScratch, ViewOptions, Volume};
 
 use crate::child;
 use crate::limits::best_of;
@@ -98,14 +98,12 @@ fn cpu_render(pkg: &Path) -> anyhow::Result<f64> {
     f.attenuation_f32(&mut l)?;
     // The sky visibility where the package has it (else S = 1), as the viewer.
     let has_sky = f.skylight_f32(&mut s)?;
-    let settings = RenderSettings {
+    let view = ViewOptions {
         width: SIZE,
         height: SIZE,
-        sun_direction: meta.sun_direction,
-        extinction: meta.extinction,
-        ..RenderSettings::default()
+        ..ViewOptions::default()
     };
-    let cam = Camera::framing(dims, meta.voxel_size);
+    let (cam, settings) = view_for(&meta, &view);
     let vol = Volume {
         density: &d,
         dims,

@@ -35,21 +35,28 @@
 //! no allocation per ray.
 //!
 //! Modules: [`camera`] (the pinhole camera and the default framing), [`settings`] (image size,
-//! optical parameters, lighting, the volume), [`shading`] (the lighting model of one sample,
-//! term by term), [`bricks`] (empty-space skipping), [`march`] (the camera and light marches,
-//! [`RenderScratch`]), [`image`] (tone map, sRGB encoding, PSNR, SSIM). Image
-//! *files* (PNG, GIF) are written by the binaries through `cloudloop-cli`.
+//! optical parameters, lighting, the volume), [`view`] (the camera and settings of a package,
+//! [`view_for`], the one view both renderers show, and the notes about its channels),
+//! [`shading`] (the lighting model of one sample, term by term), [`bricks`] (empty-space
+//! skipping), [`march`] (the camera and light marches, [`RenderScratch`]), [`image`] (tone map,
+//! sRGB encoding, PSNR, SSIM); with the `cli` feature, `cli` (the view's command-line flags,
+//! shared by `cloudloop-play render` and `cloudloop-view`). Image *files* (PNG, GIF) are
+//! written by the binaries through `cloudloop-cli`.
 //!
-//! The crate depends on `cloudloop-format` (grid geometry), `glam`, `rayon` and `thiserror`: no
-//! bake, no player, no image encoder.
+//! The crate depends on `cloudloop-format` (grid geometry, package metadata), `glam`, `rayon`
+//! and `thiserror` (the `cli` feature adds clap and `cloudloop-cli`): no bake, no player, no
+//! image encoder.
 #![forbid(unsafe_code)]
 
 pub mod bricks;
 pub mod camera;
+#[cfg(feature = "cli")]
+pub mod cli;
 pub mod image;
 pub mod march;
 pub mod settings;
 pub mod shading;
+pub mod view;
 
 pub use bricks::{BrickMap, BRICK};
 pub use camera::{Camera, RayBasis};
@@ -60,6 +67,7 @@ pub use settings::{
     MAX_IMAGE_SIDE,
 };
 pub use shading::{phase_hg, phase_two_lobe, SampleShading, MAX_OCTAVES};
+pub use view::{view_for, view_notes, ViewNote, ViewOptions};
 
 /// Errors of the renderer and of [`psnr`].
 #[derive(Debug, thiserror::Error)]

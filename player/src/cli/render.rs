@@ -13,11 +13,10 @@ use cloudloop_cli::image::{write_png, GifWriter};
 use cloudloop_cli::paths::{
     check_outputs, is_numbered, prepare_frame_dir, reject_dash, require_extension,
 };
-use cloudloop_cli::{note, parse_size, parse_vec3, Usage};
+use cloudloop_cli::{note, parse_size, Usage};
 use cloudloop_player::{Player, PlayerOptions};
-use cloudloop_preview::{
-    Camera, Lighting, Octaves, RenderScratch, RenderSettings, ToneMap, Volume,
-};
+use cloudloop_preview::cli::ViewArgs;
+use cloudloop_preview::{view_for, view_notes, Lighting, RenderScratch, Volume};
 
 use super::stream::BlendArg;
 
@@ -27,14 +26,6 @@ pub enum LightingArg {
     Precomputed,
     /// March toward the sun at every sample (the baseline without precomputation).
     Raymarch,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ToneMapArg {
-    /// Narkowicz's ACES filmic fit (soft shoulder).
-    Aces,
-    /// Clamp to [0, 1].
-    Clamp,
 }
 
 #[derive(Debug, clap::Args)]
@@ -60,7 +51,8 @@ pub struct RenderArgs {
     /// Delete the frame_N.png files of an earlier run in --out first (other files are kept).
     #[arg(long)]
     pub force: bool,
-    /// Sun lighting: the package's precomputed L, or a ray march toward the sun per sample.
+    /// Sun lighting: the package's precomputed L, or a ray march toward the sun per sample
+    /// (with the camera rays' --step).
     #[arg(long, value_enum, default_value_t = LightingArg::Precomputed)]
     pub lighting: LightingArg,
     /// Attenuation blend in crossfades (precomputed lighting).
@@ -72,30 +64,8 @@ pub struct RenderArgs {
     /// GIF frame rate.
     #[arg(long, default_value_t = 25)]
     pub fps: u16,
-    /// Camera-ray step in voxel lengths (the light march of --lighting raymarch uses it too).
-    #[arg(long, default_value_t = 0.5)]
-    pub step: f32,
-    /// Camera position in world units (default: a 3/4 view framing the volume).
-    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true)]
-    pub eye: Option<[f32; 3]>,
-    /// Point the camera looks at, world units (default: the volume's centre).
-    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true)]
-    pub target: Option<[f32; 3]>,
-    /// Vertical field of view in degrees.
-    #[arg(long)]
-    pub fov: Option<f32>,
-    /// Exposure multiplier before the tone map and sRGB encoding.
-    #[arg(long, default_value_t = 1.0)]
-    pub exposure: f32,
-    /// Display transform of the exposed linear image.
-    #[arg(long, value_enum, default_value_t = ToneMapArg::Aces)]
-    pub tone_map: ToneMapArg,
-    /// Leave out the sky term σ_s·S·L_sky/2 (sun light only).
-    #[arg(long)]
-    pub no_sky: bool,
-    /// Leave out the multiple-scattering octaves (single scattering of sunlight only).
-    #[arg(long)]
-    pub no_multiple_scattering: bool,
+    #[command(flatten)]
+    pub view: ViewArgs,
     /// Write no PNGs (only the GIF and the timing).
     #[arg(long)]
     pub no_png: bool,
@@ -135,51 +105,12 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
     let mut player = Player::open_with(&a.package, opts)?;
     let meta = player.package().meta().clone();
     let dims = player.dims();
-    let mut camera = Camera::framing(dims, meta.voxel_size);
-    if let Some(e) = a.eye {
-        camera.eye = e;
-    }
-    if let Some(t) = a.target {
-        camera.target = t;
-    }
-    if let Some(f) = a.fov {
-        camera.fov_y_deg = f;
-    }
-    let settings = RenderSettings {
-        width,
-        height,
-        step: a.step,
-        sun_direction: meta.sun_direction,
-        extinction: meta.extinction,
-        exposure: a.exposure,
-        tone_map: match a.tone_map {
-            ToneMapArg::Aces => ToneMap::AcesFitted,
-            ToneMapArg::Clamp => ToneMap::Clamp,
-        },
-        sky_light: !a.no_sky,
-        multiple_scattering: (!a.no_multiple_scattering).then(Octaves::default),
-        ..RenderSettings::default()
-    };
-    let atten_bits = player.channels()[1].bits;
-    if settings.multiple_scattering.is_some()
-        && a.lighting == LightingArg::Precomputed
-        && atten_bits < 16
-    {
-        note!(
-            "cloudloop-play: note: {} stores {atten_bits}-bit attenuation: the multiple-scattering \
-             octaves band where the optical depth toward the sun exceeds 6.2; bake with \
-             --attenuation-bits 16 (or render with --no-multiple-scattering)",
-            a.package.display()
-        );
+    let (camera, settings) = view_for(&meta, &a.view.options(a.size));
+    let precomputed = a.lighting == LightingArg::Precomputed;
+    for n in view_notes(&meta, &settings, precomputed) {
+        note!("{}", n.message("cloudloop-play", &a.package, "render"));
     }
     let has_sky = player.skylight_channel().is_some();
-    if settings.sky_light && !has_sky {
-        note!(
-            "cloudloop-play: note: {} has no skylight channel: the sky term lights every voxel \
-             unshadowed (S = 1); bake with --skylight N (or render with --no-sky)",
-            a.package.display()
-        );
-    }
     if a.no_png {
         cloudloop_cli::create_dir_all(&a.out)?;
     } else {
@@ -225,7 +156,9 @@ pub fn run(a: &RenderArgs) -> Result<ExitCode> {
         let t = Instant::now();
         let lighting = match a.lighting {
             LightingArg::Precomputed => Lighting::Precomputed(&atten),
-            LightingArg::Raymarch => Lighting::Raymarch { step: a.step },
+            LightingArg::Raymarch => Lighting::Raymarch {
+                step: settings.step,
+            },
         };
         let volume = Volume {
             density: &density,
