@@ -1,7 +1,8 @@
 //! tidy: keeps the invariants of ARCHITECTURE.md true as the tree changes.
 //!
 //! * `format` depends on no thread pool and no CLI crate; the `player` library with
-//!   `default-features = false` depends on no CLI, image or bake crate (resolved graphs, from
+//!   `default-features = false` depends on no CLI, image or bake crate; the GPU renderer
+//!   library `gpu` on no window system, CLI, image or bake crate (resolved graphs, from
 //!   `cargo tree`).
 //! * The `unsafe` sites of non-test code (workspace members and [`OUTSIDE_WORKSPACE`]) are
 //!   exactly those of [`UNSAFE_ALLOWLIST`].
@@ -80,6 +81,37 @@ const DEPENDENCY_RULES: &[DepRule] = &[
             "cloudloop-cli",
         ],
         why: "libcloudloop, linked into engines, is the lean player and nothing else",
+    },
+    DepRule {
+        package: "cloudloop-preview",
+        features: Features::NoDefault,
+        forbidden: &[
+            "clap",
+            "cloudloop-cli",
+            "cloudloop-bake",
+            "cloudloop-player",
+        ],
+        why: "the preview renderer library (and so the GPU renderer built on it) has no command \
+              line: its view flags are behind the `cli` feature",
+    },
+    DepRule {
+        package: "cloudloop-gpu",
+        features: Features::All,
+        forbidden: &[
+            "winit",
+            "clap",
+            "anyhow",
+            "png",
+            "gif",
+            "cloudloop-cli",
+            "cloudloop-bake",
+            "cloudloop-synth",
+            "cloudloop-vdbout",
+            "vdb-rs",
+        ],
+        why: "the GPU renderer library is what a second front end (a web page, an engine \
+              plug-in) builds on: no window system, no command line, no image files, never the \
+              bake",
     },
     DepRule {
         package: "cloudloop-view",

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use cloudloop_player::{Player, PlayerOptions};
-use cloudloop_preview::{Camera, Lighting, RenderScratch, RenderSettings, ToneMap, Volume};
+use cloudloop_preview::{view_for, Lighting, RenderScratch, ToneMap, ViewOptions, Volume};
 use cloudloop_tests::*;
 
 const SEED: u64 = 5;
@@ -71,7 +71,18 @@ fn headless_env(
     extra: &[&str],
     env: &[(&str, &str)],
 ) -> String {
-    let (w, h) = SIZE;
+    headless_sized(pkg, out, frames, seed, SIZE, extra, env)
+}
+
+fn headless_sized(
+    pkg: &Path,
+    out: &Path,
+    frames: u64,
+    seed: u64,
+    (w, h): (usize, usize),
+    extra: &[&str],
+    env: &[(&str, &str)],
+) -> String {
     let (frames, seed, start, size) = (
         frames.to_string(),
         seed.to_string(),
@@ -134,9 +145,9 @@ impl Switches {
     }
 }
 
-/// The CPU preview renderer's image of output frame `l` of the same walk, with the settings
-/// `cloudloop-play render` uses (the package's sun and extinction, default optics, 3/4 view,
-/// the package's sky visibility where it has the channel, else S = 1) under `sw`. With
+/// The CPU preview renderer's image of output frame `l` of the same walk, with the view
+/// `cloudloop-play render` uses (`view_for`: the package's sun and extinction, default optics,
+/// 3/4 view; the package's sky visibility where it has the channel, else S = 1) under `sw`. With
 /// `use_sky: false` the plane is ignored (S = 1), to show that it matters.
 fn cpu_frames(pkg: &Path, frames: u64, sw: Switches, use_sky: bool) -> Vec<Vec<u8>> {
     let opts = PlayerOptions {
@@ -147,26 +158,19 @@ fn cpu_frames(pkg: &Path, frames: u64, sw: Switches, use_sky: bool) -> Vec<Vec<u
     let mut player = Player::open_with(pkg, opts).unwrap();
     let meta = player.package().meta().clone();
     let dims = player.dims();
-    let camera = Camera::framing(dims, meta.voxel_size);
-    let default = RenderSettings::default();
-    let settings = RenderSettings {
+    let view = ViewOptions {
         width: SIZE.0,
         height: SIZE.1,
-        sun_direction: meta.sun_direction,
-        extinction: meta.extinction,
         sky_light: !sw.no_sky,
-        multiple_scattering: if sw.no_ms {
-            None
-        } else {
-            default.multiple_scattering
-        },
+        multiple_scattering: !sw.no_ms,
         tone_map: if sw.clamp {
             ToneMap::Clamp
         } else {
             ToneMap::AcesFitted
         },
-        ..default
+        ..ViewOptions::default()
     };
+    let (camera, settings) = view_for(&meta, &view);
     let n: usize = dims.iter().product();
     let (mut d, mut a, mut s) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
     let mut scratch = RenderScratch::new();
@@ -198,9 +202,38 @@ fn cpu_frames(pkg: &Path, frames: u64, sw: Switches, use_sky: bool) -> Vec<Vec<u
 }
 
 fn frame(dir: &Path, l: u64) -> Vec<u8> {
-    let (w, h, rgb) = read_png(&dir.join(format!("frame_{l:06}.png")));
+    let (w, h, rgb) = read_png(&frame_path(dir, l));
     assert_eq!((w as usize, h as usize), SIZE);
     rgb
+}
+
+fn frame_path(dir: &Path, l: u64) -> PathBuf {
+    dir.join(format!("frame_{l:06}.png"))
+}
+
+/// The output frames among `0..frames` of the walk of `seed` that are crossfades.
+fn crossfades(pkg: &Path, seed: u64, frames: u64) -> Vec<u64> {
+    let opts = PlayerOptions {
+        seed,
+        start: START,
+        ..PlayerOptions::default()
+    };
+    let mut player = Player::open_with(pkg, opts).unwrap();
+    (0..frames)
+        .filter_map(|_| {
+            let s = player.next_frame().unwrap().spec;
+            s.is_crossfade().then_some(s.frame)
+        })
+        .collect()
+}
+
+/// The first seed whose walk has at least `n` crossfades within `frames` output frames (a leap
+/// every ~24 frames on average in the steady sample), and those frames.
+fn crossfading_seed(pkg: &Path, frames: u64, n: usize) -> (u64, Vec<u64>) {
+    (0..200)
+        .map(|seed| (seed, crossfades(pkg, seed, frames)))
+        .find(|(_, f)| f.len() >= n)
+        .unwrap_or_else(|| panic!("no seed has {n} crossfades within {frames} frames"))
 }
 
 fn not_flat(rgb: &[u8]) {
@@ -324,27 +357,8 @@ fn r16float_textures_match_the_cpu_preview_renderer() {
 fn gpu_crossfades_match_cpu_blended_frames() {
     let dir = tempdir();
     let pkg = bake(dir.path(), "8");
-    // The first seed whose walk crossfades within the first frames (a leap every ~24 frames on
-    // average in this sample).
     let frames = 16u64;
-    let crossfades = |pkg: &Path, seed: u64| -> Vec<u64> {
-        let opts = PlayerOptions {
-            seed,
-            start: START,
-            ..PlayerOptions::default()
-        };
-        let mut player = Player::open_with(pkg, opts).unwrap();
-        (0..frames)
-            .filter_map(|_| {
-                let s = player.next_frame().unwrap().spec;
-                s.is_crossfade().then_some(s.frame)
-            })
-            .collect()
-    };
-    let (seed, _) = (0..200)
-        .map(|seed| (seed, crossfades(&pkg, seed)))
-        .find(|(_, f)| f.len() >= 2)
-        .expect("no seed crossfades within 16 frames");
+    let (seed, _) = crossfading_seed(&pkg, frames, 2);
     // The skylight package has the same frames and schedule: its S planes crossfade too.
     let sky = bake_with(dir.path(), "sky", &[&["--bits", "8"][..], SKY].concat());
     for (name, pkg, blend) in [
@@ -352,7 +366,7 @@ fn gpu_crossfades_match_cpu_blended_frames() {
         ("plain", &pkg, "exact"),
         ("skylight", &sky, "linear"),
     ] {
-        let fades = crossfades(pkg, seed);
+        let fades = crossfades(pkg, seed, frames);
         assert!(!fades.is_empty(), "{name}: seed {seed} does not crossfade");
         let cpu = dir.path().join(format!("cpu-{name}-{blend}"));
         let gpu = dir.path().join(format!("gpu-{name}-{blend}"));

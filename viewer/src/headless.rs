@@ -6,9 +6,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
-use crate::frames::Frames;
-use crate::gpu::Gpu;
-use crate::renderer::Renderer;
+use cloudloop_gpu::{Frames, Gpu, Renderer};
 
 /// Per-frame averages of a headless run.
 #[derive(Debug, Clone, Copy, Default)]

@@ -1,9 +1,16 @@
 //! `cloudloop-view`: render a `.cloudloop` package on the GPU, in a window or headless.
 //!
-//! Thin: argument parsing here, the work in the library. Errors print
+//! The front ends of the renderer library `cloudloop-gpu`: the command line (here), offscreen
+//! PNG frames ([`headless`]) and the interactive window ([`window`], winit). The view (camera,
+//! settings, the notes about the package) is `cloudloop_preview::view_for`'s, the one
+//! `cloudloop-play render` uses, so both renderers show the same image. Errors print
 //! `cloudloop-view: error: <message>` and exit 1 (usage errors exit 2); no adapter is such an
 //! error, naming what to install.
+#![forbid(unsafe_code)]
 #![deny(clippy::print_stdout, clippy::print_stderr)]
+
+mod headless;
+mod window;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,19 +18,11 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 use cloudloop_cli::paths::{is_numbered, prepare_frame_dir};
-use cloudloop_cli::{note, parse_size, parse_vec3, Usage};
+use cloudloop_cli::{note, parse_size, Usage};
+use cloudloop_gpu::{Frames, Gpu, Params, Renderer};
 use cloudloop_player::{BlendMode, PlayerOptions};
-use cloudloop_preview::ToneMap;
-use cloudloop_view::{headless, view_for, window, Frames, Gpu, Params, Renderer, ViewOptions};
-
-/// `--tone-map`, as `cloudloop-play render`'s.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum ToneMapArg {
-    /// Narkowicz's ACES filmic fit (soft shoulder).
-    Aces,
-    /// Clamp to [0, 1].
-    Clamp,
-}
+use cloudloop_preview::cli::ViewArgs;
+use cloudloop_preview::{view_for, view_notes};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -62,30 +61,8 @@ struct Cli {
     /// Attenuation blend in crossfades: linear (eq. 6) or exact (eq. 5).
     #[arg(long, default_value = "linear")]
     blend: BlendMode,
-    /// Camera-ray step in voxel lengths.
-    #[arg(long, default_value_t = 0.5)]
-    step: f32,
-    /// Exposure multiplier before the tone map and sRGB encoding.
-    #[arg(long, default_value_t = 1.0)]
-    exposure: f32,
-    /// Display transform of the exposed linear image.
-    #[arg(long, value_enum, default_value_t = ToneMapArg::Aces)]
-    tone_map: ToneMapArg,
-    /// Leave out the sky term σ_s·S·L_sky/2 (sun light only).
-    #[arg(long)]
-    no_sky: bool,
-    /// Leave out the multiple-scattering octaves (single scattering of sunlight only).
-    #[arg(long)]
-    no_multiple_scattering: bool,
-    /// Camera position in world units (default: a 3/4 view framing the volume).
-    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true)]
-    eye: Option<[f32; 3]>,
-    /// Point the camera looks at, world units (default: the volume's centre).
-    #[arg(long, value_parser = parse_vec3::<f32>, allow_hyphen_values = true)]
-    target: Option<[f32; 3]>,
-    /// Vertical field of view in degrees.
-    #[arg(long)]
-    fov: Option<f32>,
+    #[command(flatten)]
+    view: ViewArgs,
     /// Window: close after this many seconds (and print the frames shown).
     #[arg(long, value_name = "SECONDS")]
     exit_after: Option<f64>,
@@ -120,41 +97,14 @@ fn run(a: Cli) -> Result<ExitCode> {
     let frames = Frames::open(&a.package, opts, a.gpu_blend)?;
     let dims = frames.dims();
     let meta = frames.package().meta().clone();
-    let view = ViewOptions {
-        width,
-        height,
-        step: a.step,
-        exposure: a.exposure,
-        tone_map: match a.tone_map {
-            ToneMapArg::Aces => ToneMap::AcesFitted,
-            ToneMapArg::Clamp => ToneMap::Clamp,
-        },
-        sky_light: !a.no_sky,
-        multiple_scattering: !a.no_multiple_scattering,
-        eye: a.eye,
-        target: a.target,
-        fov: a.fov,
-    };
-    let (camera, settings) = view_for(&meta, dims, &view);
+    let (camera, settings) = view_for(&meta, &a.view.options(a.size));
     // The notes of `cloudloop-play render`, printed once the view runs.
-    let mut notes = Vec::new();
-    let atten_bits = frames.channels()[1].bits;
-    if settings.multiple_scattering.is_some() && atten_bits < 16 {
-        notes.push(format!(
-            "cloudloop-view: note: {} stores {atten_bits}-bit attenuation: the multiple-scattering \
-             octaves band where the optical depth toward the sun exceeds 6.2; bake with \
-             --attenuation-bits 16 (or view with --no-multiple-scattering)",
-            a.package.display()
-        ));
-    }
-    if settings.sky_light && frames.skylight().is_none() {
-        notes.push(format!(
-            "cloudloop-view: note: {} has no skylight channel: the sky term lights every voxel \
-             unshadowed (S = 1); bake with --skylight N (or view with --no-sky)",
-            a.package.display()
-        ));
-    }
-    let print_notes = || notes.iter().for_each(|n| note!("{n}"));
+    let notes = view_notes(&meta, &settings, true);
+    let print_notes = || {
+        for n in &notes {
+            note!("{}", n.message("cloudloop-view", &a.package, "view"));
+        }
+    };
     let params =
         Params::new(dims, meta.voxel_size, &camera, &settings, a.blend).context("invalid view")?;
     if !a.headless {
@@ -176,13 +126,7 @@ fn run(a: Cli) -> Result<ExitCode> {
     let gpu = Gpu::headless()?;
     note!("adapter: {}", gpu.adapter_name());
     print_notes();
-    let mut renderer = Renderer::new(
-        &gpu,
-        dims,
-        frames.channels(),
-        frames.skylight().map(|s| s.1),
-        params,
-    )?;
+    let mut renderer = Renderer::new(&gpu, dims, frames.channels(), params)?;
     note!("textures: {}", renderer.texture_formats());
     let mut frames = frames;
     let s = headless::run(&gpu, &mut frames, &mut renderer, a.frames, a.out.as_deref())?;

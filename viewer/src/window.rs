@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context, Result};
 use cloudloop_cli::note;
+use cloudloop_gpu::{Blit, Frames, Gpu, GpuError, Params, Renderer};
 use cloudloop_player::{BlendMode, FrameSpec};
 use cloudloop_preview::{Camera, RenderSettings};
 use glam::Vec3;
@@ -16,35 +17,6 @@ use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
 use winit::event_loop::{ActiveEventLoop, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
-
-use crate::frames::Frames;
-use crate::gpu::{Gpu, GpuError};
-use crate::params::Params;
-use crate::renderer::Renderer;
-
-const BLIT: &str = r#"
-@group(0) @binding(0) var image: texture_2d<f32>;
-@group(0) @binding(1) var lin: sampler;
-struct V { @builtin(position) pos: vec4<f32>, @location(0) uv: vec2<f32> };
-@vertex fn vs(@builtin(vertex_index) i: u32) -> V {
-    let uv = vec2<f32>(f32((i << 1u) & 2u), f32(i & 2u));
-    var v: V;
-    v.pos = vec4<f32>(uv.x * 2.0 - 1.0, 1.0 - uv.y * 2.0, 0.0, 1.0);
-    v.uv = uv;
-    return v;
-}
-// The image holds sRGB codes: written as is to a plain surface ...
-@fragment fn fs_plain(v: V) -> @location(0) vec4<f32> {
-    return textureSample(image, lin, v.uv);
-}
-// ... and decoded first for an sRGB surface (which encodes again).
-@fragment fn fs_srgb(v: V) -> @location(0) vec4<f32> {
-    let c = textureSample(image, lin, v.uv).rgb;
-    let lo = c / 12.92;
-    let hi = pow((c + vec3<f32>(0.055)) / 1.055, vec3<f32>(2.4));
-    return vec4<f32>(select(hi, lo, c <= vec3<f32>(0.04045)), 1.0);
-}
-"#;
 
 /// Everything the window needs.
 #[derive(Debug)]
@@ -92,8 +64,7 @@ struct State {
     config: wgpu::SurfaceConfiguration,
     gpu: Gpu,
     renderer: Renderer,
-    blit: wgpu::RenderPipeline,
-    blit_group: wgpu::BindGroup,
+    blit: Blit,
 }
 
 struct App {
@@ -166,68 +137,8 @@ impl App {
             &o.settings,
             o.blend,
         )?;
-        let renderer = Renderer::new(
-            &gpu,
-            o.frames.dims(),
-            o.frames.channels(),
-            o.frames.skylight().map(|s| s.1),
-            params,
-        )?;
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("blit"),
-                source: wgpu::ShaderSource::Wgsl(BLIT.into()),
-            });
-        let blit = gpu
-            .device
-            .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some("blit"),
-                layout: None,
-                vertex: wgpu::VertexState {
-                    module: &module,
-                    entry_point: Some("vs"),
-                    compilation_options: Default::default(),
-                    buffers: &[],
-                },
-                primitive: wgpu::PrimitiveState::default(),
-                depth_stencil: None,
-                multisample: wgpu::MultisampleState::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &module,
-                    entry_point: Some(if format.is_srgb() {
-                        "fs_srgb"
-                    } else {
-                        "fs_plain"
-                    }),
-                    compilation_options: Default::default(),
-                    targets: &[Some(format.into())],
-                }),
-                multiview_mask: None,
-                cache: None,
-            });
-        let sampler = gpu.device.create_sampler(&wgpu::SamplerDescriptor {
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            ..Default::default()
-        });
-        let view = renderer
-            .image()
-            .create_view(&wgpu::TextureViewDescriptor::default());
-        let blit_group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("blit"),
-            layout: &blit.get_bind_group_layout(0),
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::TextureView(&view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::Sampler(&sampler),
-                },
-            ],
-        });
+        let renderer = Renderer::new(&gpu, o.frames.dims(), o.frames.channels(), params)?;
+        let blit = Blit::new(&gpu, &renderer, format);
         note!("adapter: {}", gpu.adapter_name());
         note!("textures: {}", renderer.texture_formats());
         Ok(State {
@@ -237,7 +148,6 @@ impl App {
             gpu,
             renderer,
             blit,
-            blit_group,
         })
     }
 
@@ -281,34 +191,7 @@ impl App {
         let view = frame
             .texture
             .create_view(&wgpu::TextureViewDescriptor::default());
-        let mut enc = st
-            .gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("blit"),
-            });
-        {
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("blit"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_pipeline(&st.blit);
-            pass.set_bind_group(0, &st.blit_group, &[]);
-            pass.draw(0..3, 0..1);
-        }
-        st.gpu.queue.submit([enc.finish()]);
+        st.blit.draw(&st.gpu, &view);
         st.window.pre_present_notify();
         st.gpu.queue.present(frame);
         self.rendered += 1;

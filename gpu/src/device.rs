@@ -117,7 +117,7 @@ impl Gpu {
         let features = available & wanted;
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("cloudloop-view"),
+            label: Some("cloudloop-gpu"),
             required_features: features,
             required_limits: adapter.limits(),
             ..Default::default()

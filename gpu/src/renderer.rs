@@ -1,20 +1,23 @@
 //! The GPU renderer: the frames' planes as 3D textures, the brick pass and the marcher
 //! (`march.wgsl`, compute), an RGBA8 image, and its readback.
 //!
-//! Three channels: density, attenuation and, where the package has it, the sky visibility S
-//! (without it, a 1x1x1 texture of 1: S = 1, as the CPU renderer). Two texture slots per channel. Without `--gpu-blend` the player's (CPU-blended) frame goes
-//! into slot 0 every frame. With it, each source frame is uploaded once into a slot and stays
-//! resident while the crossfade that uses it lasts; the shader blends slot 0 (frame a, weight
-//! w) with slot 1 (frame b).
+//! One pair of texture slots per volume channel of [`CHANNELS`] (density, attenuation and the
+//! sky visibility S; a channel the package lacks is a 1x1x1 constant texture, S = 1 as the CPU
+//! renderer). Without `--gpu-blend` the player's (CPU-blended) frame goes into slot 0 every
+//! frame. With it, each source frame is uploaded once into a slot and stays resident while the
+//! crossfade that uses it lasts; the shader blends slot 0 (frame a, weight w) with slot 1
+//! (frame b).
 
 use cloudloop_player::ChannelInfo;
 use half::f16;
 
-use crate::gpu::{Gpu, GpuError};
+use crate::device::{Gpu, GpuError};
 use crate::params::{brick_dims, Params};
-use crate::textures::{texture, write_3d, TexFormat};
+use crate::textures::{
+    texture, write_3d, PerChannel, TexFormat, CHANNELS, CHANNEL_COUNT, FIRST_CHANNEL_BINDING,
+};
 
-const SHADER: &str = include_str!("march.wgsl");
+pub(crate) const SHADER: &str = include_str!("march.wgsl");
 
 /// GPU time of the last frame, when the adapter has timestamp queries.
 #[derive(Debug)]
@@ -25,20 +28,22 @@ struct Timer {
     period_ns: f32,
 }
 
+/// The textures of one volume channel.
+#[derive(Debug)]
+struct ChannelTextures {
+    format: TexFormat,
+    /// Whether the package has the channel (else both slots hold the 1x1x1 constant).
+    present: bool,
+    /// [slot]: frame a, frame b.
+    slots: [wgpu::Texture; 2],
+}
+
 /// The marcher and its resources for one volume size and image size.
 #[derive(Debug)]
 pub struct Renderer {
     dims: [usize; 3],
-    /// Density, attenuation, sky visibility (the constant texture's: scale 1).
-    formats: [TexFormat; 3],
-    /// Whether the package has a skylight channel (else `skylight` holds S = 1).
-    has_skylight: bool,
-    /// [slot] density textures (padded by one zero voxel per side).
-    density: [wgpu::Texture; 2],
-    /// [slot] attenuation textures (unpadded, clamp to edge).
-    attenuation: [wgpu::Texture; 2],
-    /// [slot] sky visibility textures (unpadded, clamp to edge; 1x1x1 of 1 without the channel).
-    skylight: [wgpu::Texture; 2],
+    /// Per channel of [`CHANNELS`].
+    channels: Vec<ChannelTextures>,
     /// Source frame held by each slot (`--gpu-blend`), `None` when unknown.
     resident: [Option<u32>; 2],
     params: Params,
@@ -63,27 +68,25 @@ fn layout_entry(binding: u32, ty: wgpu::BindingType) -> wgpu::BindGroupLayoutEnt
 }
 
 impl Renderer {
-    /// The texture format of each channel, for the log: `density R8Unorm, attenuation
-    /// R16Unorm, sky visibility R8Unorm` (the last only where the package has the channel).
+    /// The texture format of each channel the package has, for the log: `density R8Unorm,
+    /// attenuation R16Unorm, sky visibility R8Unorm`.
     pub fn texture_formats(&self) -> String {
-        let names = ["density", "attenuation", "sky visibility"];
-        let n = if self.has_skylight { 3 } else { 2 };
-        names[..n]
+        CHANNELS
             .iter()
-            .zip(&self.formats)
-            .map(|(name, f)| format!("{name} {:?}", f.format))
+            .zip(&self.channels)
+            .filter(|(_, t)| t.present)
+            .map(|(ch, t)| format!("{} {:?}", ch.name, t.format.format))
             .collect::<Vec<_>>()
             .join(", ")
     }
 
-    /// Resources for a `dims` grid with the package's channels (density, attenuation and the
-    /// skylight channel where it has one), rendering `params`' image size. Checks the volume
-    /// against the adapter's 3D texture limit.
+    /// Resources for a `dims` grid with the package's channels (`channels[c]`: its description
+    /// of [`CHANNELS`]`[c]`, `None` where it lacks it; [`crate::package_channels`]), rendering
+    /// `params`' image size. Checks the volume against the adapter's 3D texture limit.
     pub fn new(
         gpu: &Gpu,
         dims: [usize; 3],
-        channels: [ChannelInfo; 2],
-        skylight: Option<ChannelInfo>,
+        channels: PerChannel<Option<ChannelInfo>>,
         params: Params,
     ) -> Result<Renderer, GpuError> {
         let limits = gpu.device.limits();
@@ -102,29 +105,33 @@ impl Renderer {
                 "the image {width}x{height} exceeds the adapter's 2D texture limit of {max2}"
             )));
         }
-        let [fd, fa] = channels.map(|c| TexFormat::for_channel(&c, gpu.norm16));
-        let fs = match &skylight {
-            Some(c) => TexFormat::for_channel(c, gpu.norm16),
-            None => TexFormat {
-                format: wgpu::TextureFormat::R8Unorm,
-                scale: 1.0,
-                bytes: 1,
-                to_half: false,
-            },
-        };
-        let formats = [fd, fa, fs];
-        let padded = dims.map(|n| n + 2);
-        let density =
-            [0, 1].map(|s| texture(gpu, &format!("density {s}"), padded, formats[0].format));
-        let attenuation =
-            [0, 1].map(|s| texture(gpu, &format!("attenuation {s}"), dims, formats[1].format));
-        let sky_size = if skylight.is_some() { dims } else { [1; 3] };
-        let skylight_tex =
-            [0, 1].map(|s| texture(gpu, &format!("skylight {s}"), sky_size, formats[2].format));
-        if skylight.is_none() {
-            for t in &skylight_tex {
-                write_3d(gpu, t, wgpu::Origin3d::ZERO, &[255], [1; 3], 1);
+        let mut textures = Vec::with_capacity(CHANNEL_COUNT);
+        for (ch, info) in CHANNELS.iter().zip(&channels) {
+            let (format, size) = match (info, ch.absent) {
+                (Some(info), _) => (
+                    TexFormat::for_channel(info, gpu.norm16),
+                    if ch.padded { dims.map(|n| n + 2) } else { dims },
+                ),
+                (None, Some(value)) => (TexFormat::constant(value), [1; 3]),
+                (None, None) => {
+                    return Err(GpuError::Failed(format!(
+                        "the package has no {} channel",
+                        ch.name
+                    )))
+                }
+            };
+            let slots =
+                [0, 1].map(|s| texture(gpu, &format!("{} {s}", ch.name), size, format.format));
+            if info.is_none() {
+                for t in &slots {
+                    write_3d(gpu, t, wgpu::Origin3d::ZERO, &[255], [1; 3], 1);
+                }
             }
+            textures.push(ChannelTextures {
+                format,
+                present: info.is_some(),
+                slots,
+            });
         }
         let bd = brick_dims(dims);
         let bricks = gpu.device.create_buffer(&wgpu::BufferDescriptor {
@@ -178,102 +185,85 @@ impl Renderer {
             view_dimension: wgpu::TextureViewDimension::D3,
             multisampled: false,
         };
+        // 0 uniforms, 1 sampler, 2 bricks, 3 image, then two textures per channel.
+        let mut entries = vec![
+            layout_entry(
+                0,
+                wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+            ),
+            layout_entry(
+                1,
+                wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+            ),
+            layout_entry(
+                2,
+                wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage { read_only: false },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+            ),
+            layout_entry(
+                3,
+                wgpu::BindingType::StorageTexture {
+                    access: wgpu::StorageTextureAccess::WriteOnly,
+                    format: wgpu::TextureFormat::Rgba8Unorm,
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                },
+            ),
+        ];
+        let channel_binding = |c: usize, slot: usize| FIRST_CHANNEL_BINDING + (2 * c + slot) as u32;
+        for c in 0..CHANNEL_COUNT {
+            for slot in 0..2 {
+                entries.push(layout_entry(channel_binding(c, slot), tex3));
+            }
+        }
         let layout = gpu
             .device
             .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some("march"),
-                entries: &[
-                    layout_entry(
-                        0,
-                        wgpu::BindingType::Buffer {
-                            ty: wgpu::BufferBindingType::Uniform,
-                            has_dynamic_offset: false,
-                            min_binding_size: None,
-                        },
-                    ),
-                    layout_entry(1, tex3),
-                    layout_entry(2, tex3),
-                    layout_entry(3, tex3),
-                    layout_entry(4, tex3),
-                    layout_entry(
-                        5,
-                        wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
-                    ),
-                    layout_entry(
-                        6,
-                        wgpu::BindingType::Buffer {
-                            ty: wgpu::BufferBindingType::Storage { read_only: false },
-                            has_dynamic_offset: false,
-                            min_binding_size: None,
-                        },
-                    ),
-                    layout_entry(
-                        7,
-                        wgpu::BindingType::StorageTexture {
-                            access: wgpu::StorageTextureAccess::WriteOnly,
-                            format: wgpu::TextureFormat::Rgba8Unorm,
-                            view_dimension: wgpu::TextureViewDimension::D2,
-                        },
-                    ),
-                    layout_entry(8, tex3),
-                    layout_entry(9, tex3),
-                ],
+                entries: &entries,
             });
         let view = |t: &wgpu::Texture| t.create_view(&wgpu::TextureViewDescriptor::default());
-        let views = [
-            view(&density[0]),
-            view(&density[1]),
-            view(&attenuation[0]),
-            view(&attenuation[1]),
-            view(&image),
-            view(&skylight_tex[0]),
-            view(&skylight_tex[1]),
+        let image_view = view(&image);
+        let channel_views: Vec<[wgpu::TextureView; 2]> = textures
+            .iter()
+            .map(|t| [view(&t.slots[0]), view(&t.slots[1])])
+            .collect();
+        let mut group = vec![
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: params_buf.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::Sampler(&sampler),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: bricks.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 3,
+                resource: wgpu::BindingResource::TextureView(&image_view),
+            },
         ];
+        for (c, views) in channel_views.iter().enumerate() {
+            for (slot, v) in views.iter().enumerate() {
+                group.push(wgpu::BindGroupEntry {
+                    binding: channel_binding(c, slot),
+                    resource: wgpu::BindingResource::TextureView(v),
+                });
+            }
+        }
         let bind_group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("march"),
             layout: &layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: params_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::TextureView(&views[0]),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: wgpu::BindingResource::TextureView(&views[1]),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: wgpu::BindingResource::TextureView(&views[2]),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 4,
-                    resource: wgpu::BindingResource::TextureView(&views[3]),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 5,
-                    resource: wgpu::BindingResource::Sampler(&sampler),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 6,
-                    resource: bricks.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 7,
-                    resource: wgpu::BindingResource::TextureView(&views[4]),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 8,
-                    resource: wgpu::BindingResource::TextureView(&views[5]),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 9,
-                    resource: wgpu::BindingResource::TextureView(&views[6]),
-                },
-            ],
+            entries: &group,
         });
         let module = gpu
             .device
@@ -323,11 +313,7 @@ impl Renderer {
         });
         Ok(Renderer {
             dims,
-            formats,
-            has_skylight: skylight.is_some(),
-            density,
-            attenuation,
-            skylight: skylight_tex,
+            channels: textures,
             resident: [None; 2],
             params,
             params_buf,
@@ -367,39 +353,41 @@ impl Renderer {
         self.resident[slot]
     }
 
-    /// Whether the package's sky visibility is uploaded (else the shader reads S = 1).
-    pub fn has_skylight(&self) -> bool {
-        self.has_skylight
+    /// Whether the package has channel `c` of [`CHANNELS`] (else the shader reads its
+    /// constant).
+    pub fn has_channel(&self, c: usize) -> bool {
+        self.channels.get(c).is_some_and(|t| t.present)
     }
 
-    /// Upload one frame's quantized planes (density, attenuation and, where the package has the
-    /// channel, sky visibility) into `slot`, and remember it as source frame `frame` (or forget
-    /// which frame it is, for a CPU-blended frame). A `skylight` plane is required exactly when
-    /// [`Renderer::has_skylight`].
+    /// Upload one frame's quantized planes (`planes[c]`: channel `c` of [`CHANNELS`], x
+    /// fastest; [`crate::frame_planes`]) into `slot`, and remember it as source frame `frame`
+    /// (or forget which frame it is, for a CPU-blended frame). A plane is required exactly for
+    /// the channels the package has ([`Renderer::has_channel`]).
     pub fn upload(
         &mut self,
         gpu: &Gpu,
         slot: usize,
         frame: Option<u32>,
-        planes: [&[u8]; 2],
-        skylight: Option<&[u8]>,
+        planes: PerChannel<Option<&[u8]>>,
     ) -> Result<(), GpuError> {
-        if skylight.is_some() != self.has_skylight {
-            return Err(GpuError::Failed(format!(
-                "frame upload: the renderer {} a skylight plane but the frame {} one",
-                if self.has_skylight {
-                    "needs"
-                } else {
-                    "has no texture for"
-                },
-                if skylight.is_some() { "has" } else { "lacks" }
-            )));
+        for ((ch, t), plane) in CHANNELS.iter().zip(&self.channels).zip(&planes) {
+            if plane.is_some() != t.present {
+                return Err(GpuError::Failed(format!(
+                    "frame upload: the renderer {} a {} plane but the frame {} one",
+                    if t.present {
+                        "needs"
+                    } else {
+                        "has no texture for"
+                    },
+                    ch.name,
+                    if plane.is_some() { "has" } else { "lacks" }
+                )));
+            }
         }
         let d = self.dims;
-        let all = [Some(planes[0]), Some(planes[1]), skylight];
-        for (c, plane) in all.into_iter().enumerate() {
+        for ((ch, t), plane) in CHANNELS.iter().zip(&self.channels).zip(planes) {
             let Some(plane) = plane else { continue };
-            let f = self.formats[c];
+            let f = t.format;
             let data: &[u8] = if f.to_half {
                 self.half.clear();
                 self.half.extend(plane.chunks_exact(2).flat_map(|q| {
@@ -410,12 +398,12 @@ impl Renderer {
             } else {
                 plane
             };
-            let (texture, origin) = match c {
-                0 => (&self.density[slot], wgpu::Origin3d { x: 1, y: 1, z: 1 }),
-                1 => (&self.attenuation[slot], wgpu::Origin3d::ZERO),
-                _ => (&self.skylight[slot], wgpu::Origin3d::ZERO),
+            let origin = if ch.padded {
+                wgpu::Origin3d { x: 1, y: 1, z: 1 }
+            } else {
+                wgpu::Origin3d::ZERO
             };
-            write_3d(gpu, texture, origin, data, d, f.bytes);
+            write_3d(gpu, &t.slots[slot], origin, data, d, f.bytes);
         }
         self.resident[slot] = frame;
         Ok(())
@@ -427,9 +415,9 @@ impl Renderer {
     pub fn render(&mut self, gpu: &Gpu, w: f32, readback: bool) {
         let mut p = self.params;
         p.w = w;
-        p.density_scale = self.formats[0].scale;
-        p.attenuation_scale = self.formats[1].scale;
-        p.skylight_scale = self.formats[2].scale;
+        for (c, t) in self.channels.iter().enumerate() {
+            p.scales[c / 4][c % 4] = t.format.scale;
+        }
         self.params = p;
         gpu.queue
             .write_buffer(&self.params_buf, 0, bytemuck::bytes_of(&self.params));

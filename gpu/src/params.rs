@@ -7,9 +7,12 @@ use cloudloop_player::BlendMode;
 use cloudloop_preview::{Camera, Octaves, RenderSettings, ToneMap, BRICK, MAX_OCTAVES};
 use glam::{DVec3, Vec3};
 
-use crate::gpu::GpuError;
+use crate::device::GpuError;
 
-/// `Params` of `march.wgsl`, std140-compatible (every vector 16 bytes, 272 bytes in all).
+/// Most volume channels the uniforms have a scale for (`scales`, two vec4).
+pub const MAX_CHANNELS: usize = 8;
+
+/// `Params` of `march.wgsl`, std140-compatible (every vector 16 bytes, 288 bytes in all).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub struct Params {
@@ -26,15 +29,16 @@ pub struct Params {
     pub sky_top: [f32; 4],
     pub sky_horizon: [f32; 4],
     pub bdims: [u32; 4],
+    /// Texture value → physical value of channel `c` of [`crate::CHANNELS`] at
+    /// `scales[c / 4][c % 4]` (`q_max · scale` for unorm textures; the value of an absent
+    /// channel's constant texture).
+    pub scales: [[f32; 4]; MAX_CHANNELS / 4],
     pub size: [u32; 2],
     pub extinction: f32,
     pub albedo: f32,
     pub step: f32,
     pub exposure: f32,
     pub w: f32,
-    pub density_scale: f32,
-    pub attenuation_scale: f32,
-    pub skylight_scale: f32,
     pub exact_blend: u32,
     pub g_forward: f32,
     pub g_back: f32,
@@ -46,7 +50,6 @@ pub struct Params {
     pub ms_c: f32,
     /// 0: ACES fitted, 1: clamp.
     pub tone_map: u32,
-    pub _pad: u32,
 }
 
 fn v4(v: Vec3) -> [f32; 4] {
@@ -132,15 +135,13 @@ impl Params {
             sky_top: c4(settings.sky_top),
             sky_horizon: c4(settings.sky_horizon),
             bdims: [bd[0] as u32, bd[1] as u32, bd[2] as u32, 0],
+            scales: [[1.0; 4]; MAX_CHANNELS / 4],
             size: [settings.width as u32, settings.height as u32],
             extinction: settings.extinction,
             albedo: settings.albedo,
             step: settings.step,
             exposure: settings.exposure,
             w: 1.0,
-            density_scale: 1.0,
-            attenuation_scale: 1.0,
-            skylight_scale: 1.0,
             exact_blend: u32::from(blend == BlendMode::Exact),
             g_forward: settings.phase.g_forward,
             g_back: settings.phase.g_back,
@@ -153,7 +154,6 @@ impl Params {
                 ToneMap::AcesFitted => 0,
                 ToneMap::Clamp => 1,
             },
-            _pad: 0,
         })
     }
 }
@@ -164,10 +164,12 @@ mod tests {
 
     #[test]
     fn layout_matches_the_wgsl_struct() {
-        // 11 vec4 + vec4<u32> + vec2<u32> + 18 scalars = 272 bytes, a multiple of 16.
-        assert_eq!(std::mem::size_of::<Params>(), 272);
-        assert_eq!(std::mem::offset_of!(Params, size), 192);
-        assert_eq!(std::mem::offset_of!(Params, extinction), 200);
+        // 11 vec4 + vec4<u32> + 2 vec4 + vec2<u32> + 14 scalars = 288 bytes, a multiple of 16.
+        assert_eq!(std::mem::size_of::<Params>(), 288);
+        assert_eq!(std::mem::offset_of!(Params, scales), 192);
+        assert_eq!(std::mem::offset_of!(Params, size), 224);
+        assert_eq!(std::mem::offset_of!(Params, extinction), 232);
+        assert_eq!(std::mem::offset_of!(Params, tone_map), 284);
     }
 
     #[test]

@@ -5,13 +5,23 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use cloudloop_format::{ChannelKind, OpenOptions};
 use cloudloop_player::{
     ChannelInfo, FrameSpec, Package, Player, PlayerError, PlayerOptions, Schedule, SourcePlane,
 };
 
-use crate::gpu::Gpu;
+use crate::device::{Gpu, GpuError};
 use crate::renderer::Renderer;
+use crate::textures::{frame_planes, package_channels, PerChannel};
+
+/// What can stop a frame: the player (a damaged chunk, the package changed on disk) or the GPU.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FrameError {
+    #[error(transparent)]
+    Player(#[from] PlayerError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+}
 
 /// CPU time of one frame: the player (decode, CRC checks and, for CPU blending, the blend)
 /// and the texture upload calls.
@@ -24,14 +34,14 @@ pub struct FrameTimes {
 /// The frame stream of one package.
 #[derive(Debug)]
 pub enum Frames {
-    /// The player blends crossfades on the CPU (eq. 2, eq. 5/6); one plane pair per frame.
+    /// The player blends crossfades on the CPU (eq. 2, eq. 5/6); one plane set per frame.
     CpuBlend(Player),
     /// The player's schedule; both sources of a crossfade are uploaded and blended on the GPU.
     GpuBlend {
         pkg: Arc<Package>,
         schedule: Schedule,
-        /// [slot][density, attenuation, skylight].
-        planes: Box<[[SourcePlane; 3]; 2]>,
+        /// [slot][channel of [`crate::CHANNELS`]].
+        planes: Box<[PerChannel<SourcePlane>; 2]>,
         check_crc: bool,
     },
 }
@@ -42,20 +52,9 @@ impl Frames {
         if !gpu_blend {
             return Ok(Frames::CpuBlend(Player::open_with(path, opts)?));
         }
-        let pkg = Package::open_with(
-            path,
-            OpenOptions {
-                mode: opts.read_mode,
-                ..OpenOptions::default()
-            },
-        )?;
+        let pkg = opts.open_package(path)?;
         // The player's own walk: the same frames as `Player::open_with(path, opts)`.
-        let schedule = Schedule::for_package(&pkg, opts.seed, opts.start).map_err(|source| {
-            PlayerError::Schedule {
-                path: pkg.path().to_path_buf(),
-                source,
-            }
-        })?;
+        let schedule = opts.schedule(&pkg)?;
         Ok(Frames::GpuBlend {
             pkg: Arc::new(pkg),
             schedule,
@@ -75,17 +74,10 @@ impl Frames {
         self.package().dims()
     }
 
-    /// Density and attenuation channels.
-    pub fn channels(&self) -> [ChannelInfo; 2] {
-        let c = &self.package().meta().channels;
-        [c[0], c[1]]
-    }
-
-    /// The skylight channel's index and description, where the package has one.
-    pub fn skylight(&self) -> Option<(usize, ChannelInfo)> {
-        let m = self.package().meta();
-        m.channel_index(ChannelKind::Skylight)
-            .map(|c| (c, m.channels[c]))
+    /// The package's description of each channel of [`crate::CHANNELS`] (`None` where it
+    /// lacks it): what [`Renderer::new`] takes.
+    pub fn channels(&self) -> PerChannel<Option<ChannelInfo>> {
+        package_channels(self.package().meta()).map(|c| c.map(|(_, info)| info))
     }
 
     /// Produce the next output frame into the renderer's texture slots; returns what it shows,
@@ -94,7 +86,7 @@ impl Frames {
         &mut self,
         gpu: &Gpu,
         renderer: &mut Renderer,
-    ) -> anyhow::Result<(FrameSpec, f32, FrameTimes)> {
+    ) -> Result<(FrameSpec, f32, FrameTimes), FrameError> {
         let mut times = FrameTimes::default();
         let t = Instant::now();
         match self {
@@ -102,7 +94,7 @@ impl Frames {
                 let f = player.next_frame()?;
                 times.player = t.elapsed();
                 let t = Instant::now();
-                renderer.upload(gpu, 0, None, [f.density, f.attenuation], f.skylight)?;
+                renderer.upload(gpu, 0, None, frame_planes(&f))?;
                 times.upload = t.elapsed();
                 Ok((f.spec, 1.0, times))
             }
@@ -113,24 +105,25 @@ impl Frames {
                 check_crc,
             } => {
                 let spec = schedule.next_spec();
-                let sky_channel = pkg.meta().channel_index(ChannelKind::Skylight);
-                pkg.check_unchanged()?;
+                let channels = package_channels(pkg.meta());
+                pkg.check_unchanged().map_err(PlayerError::from)?;
                 for (slot, frame) in [(0, Some(spec.a)), (1, spec.b)] {
                     let Some(frame) = frame else { continue };
                     if renderer.resident(slot) == Some(frame) {
                         continue;
                     }
                     let t = Instant::now();
-                    let [pd, pa, ps] = &mut planes[slot];
-                    let d = pd.read(pkg, frame, 0, *check_crc)?;
-                    let a = pa.read(pkg, frame, 1, *check_crc)?;
-                    let s = match sky_channel {
-                        Some(c) => Some(ps.read(pkg, frame, c, *check_crc)?),
-                        None => None,
-                    };
+                    let mut read: PerChannel<Option<&[u8]>> = Default::default();
+                    for ((out, plane), ch) in
+                        read.iter_mut().zip(planes[slot].iter_mut()).zip(&channels)
+                    {
+                        if let Some((c, _)) = ch {
+                            *out = Some(plane.read(pkg, frame, *c, *check_crc)?);
+                        }
+                    }
                     times.player += t.elapsed();
                     let t = Instant::now();
-                    renderer.upload(gpu, slot, Some(frame), [d, a], s)?;
+                    renderer.upload(gpu, slot, Some(frame), read)?;
                     times.upload += t.elapsed();
                 }
                 let w = if spec.b.is_some() { spec.w } else { 1.0 };

@@ -1,4 +1,4 @@
-// cloudloop-view: the GPU ray marcher (compute), the GPU port of cloudloop-preview's
+// cloudloop-gpu: the GPU ray marcher (compute), the GPU port of cloudloop-preview's
 // `march.rs`. Same index-space conventions: voxel (x, y, z) has its centre at (x, y, z), density
 // is trilinear between centres and 0 outside the grid (the density textures carry one voxel of
 // zeros on every side, so texel v + 1 holds voxel v), the attenuation is trilinear and clamped to
@@ -12,6 +12,11 @@
 // (S = 1, unshadowed sky light, as the CPU renderer).
 //
 // The lighting is cloudloop-preview's `shading.rs`, term by term (see `shade_sample`).
+//
+// The volume channels are the table `CHANNELS` of textures.rs, in its order: channel c has the
+// textures `<name>_a` (frame a) and `<name>_b` (frame b) at bindings 4 + 2c and 5 + 2c, and its
+// texture value -> physical value factor at `channel_scale(c)` (a unit test checks the
+// declarations against the table).
 
 struct Params {
     // Eye in index space (xyz).
@@ -34,6 +39,9 @@ struct Params {
     sky_horizon: vec4<f32>,
     // Bricks per axis (xyz).
     bdims: vec4<u32>,
+    // Texture value -> physical value of channel c at scales[c / 4][c % 4] (q_max * scale for
+    // unorm textures; the value of an absent channel's 1x1x1 texture of 1).
+    scales: array<vec4<f32>, 2>,
     // Image width, height.
     size: vec2<u32>,
     extinction: f32,
@@ -42,11 +50,6 @@ struct Params {
     exposure: f32,
     // Weight of frame a (1: no crossfade).
     w: f32,
-    // Texture value -> density / attenuation / sky visibility (q_max * scale for unorm
-    // textures; 1 for the constant S = 1 texture).
-    density_scale: f32,
-    attenuation_scale: f32,
-    skylight_scale: f32,
     // 1: eq. 5 (exact) attenuation blend, 0: eq. 6 (linear).
     exact_blend: u32,
     // The two-lobe phase: w HG(g_forward) + (1 - w) HG(g_back).
@@ -60,7 +63,6 @@ struct Params {
     ms_c: f32,
     // 0: ACES fitted (Narkowicz), 1: clamp.
     tone_map: u32,
-    _pad: u32,
 };
 
 const BRICK: f32 = 8.0;
@@ -68,16 +70,25 @@ const MIN_TRANSMITTANCE: f32 = 1e-3;
 const PI: f32 = 3.14159265358979;
 const MAX_OCTAVES: u32 = 8u;
 
+// Channels of the table CHANNELS (textures.rs).
+const DENSITY: u32 = 0u;
+const ATTENUATION: u32 = 1u;
+const SKY: u32 = 2u;
+
 @group(0) @binding(0) var<uniform> P: Params;
-@group(0) @binding(1) var density_a: texture_3d<f32>;
-@group(0) @binding(2) var density_b: texture_3d<f32>;
-@group(0) @binding(3) var atten_a: texture_3d<f32>;
-@group(0) @binding(4) var atten_b: texture_3d<f32>;
-@group(0) @binding(5) var lin: sampler;
-@group(0) @binding(6) var<storage, read_write> bricks: array<f32>;
-@group(0) @binding(7) var image: texture_storage_2d<rgba8unorm, write>;
+@group(0) @binding(1) var lin: sampler;
+@group(0) @binding(2) var<storage, read_write> bricks: array<f32>;
+@group(0) @binding(3) var image: texture_storage_2d<rgba8unorm, write>;
+@group(0) @binding(4) var density_a: texture_3d<f32>;
+@group(0) @binding(5) var density_b: texture_3d<f32>;
+@group(0) @binding(6) var atten_a: texture_3d<f32>;
+@group(0) @binding(7) var atten_b: texture_3d<f32>;
 @group(0) @binding(8) var sky_a: texture_3d<f32>;
 @group(0) @binding(9) var sky_b: texture_3d<f32>;
+
+fn channel_scale(c: u32) -> f32 {
+    return P.scales[c / 4u][c % 4u];
+}
 
 // eq. 2: the crossfaded density w·V_a + (1-w)·V_b.
 fn crossfade(w: f32, va: f32, vb: f32) -> f32 {
@@ -103,31 +114,39 @@ fn density_at(p: vec3<f32>) -> f32 {
     let uv = (p + vec3<f32>(1.5)) / (P.dims.xyz + vec3<f32>(2.0));
     let a = textureSampleLevel(density_a, lin, uv, 0.0).r;
     if P.w >= 1.0 {
-        return max(a * P.density_scale, 0.0);
+        return max(a * channel_scale(DENSITY), 0.0);
     }
     let b = textureSampleLevel(density_b, lin, uv, 0.0).r;
-    return max(crossfade(P.w, a, b) * P.density_scale, 0.0);
+    return max(crossfade(P.w, a, b) * channel_scale(DENSITY), 0.0);
 }
 
+// Channel c at p from its unpadded textures of frames a and b (trilinear, clamped to the edge
+// voxels), in physical units: (a, b), or (a, a) without a crossfade (w = 1, b not read).
+fn sample_clamped(ta: texture_3d<f32>, tb: texture_3d<f32>, c: u32, p: vec3<f32>) -> vec2<f32> {
+    let uv = (p + vec3<f32>(0.5)) / P.dims.xyz;
+    let a = textureSampleLevel(ta, lin, uv, 0.0).r * channel_scale(c);
+    if P.w >= 1.0 {
+        return vec2<f32>(a);
+    }
+    return vec2<f32>(a, textureSampleLevel(tb, lin, uv, 0.0).r * channel_scale(c));
+}
+
+// The sun's attenuation L at p, crossfaded by eq. 6 or eq. 5.
 fn light_at(p: vec3<f32>) -> f32 {
-    let uv = (p + vec3<f32>(0.5)) / P.dims.xyz;
-    let a = textureSampleLevel(atten_a, lin, uv, 0.0).r * P.attenuation_scale;
+    let l = sample_clamped(atten_a, atten_b, ATTENUATION, p);
     if P.w >= 1.0 {
-        return a;
+        return l.x;
     }
-    let b = textureSampleLevel(atten_b, lin, uv, 0.0).r * P.attenuation_scale;
-    return attenuation_blend(P.w, a, b);
+    return attenuation_blend(P.w, l.x, l.y);
 }
 
-// Sky visibility S at p: trilinear, clamped to the edge voxels, blended linearly (eq. 6 form).
+// Sky visibility S at p, blended linearly (eq. 6 form).
 fn sky_visibility_at(p: vec3<f32>) -> f32 {
-    let uv = (p + vec3<f32>(0.5)) / P.dims.xyz;
-    let a = textureSampleLevel(sky_a, lin, uv, 0.0).r * P.skylight_scale;
+    let s = sample_clamped(sky_a, sky_b, SKY, p);
     if P.w >= 1.0 {
-        return a;
+        return s.x;
     }
-    let b = textureSampleLevel(sky_b, lin, uv, 0.0).r * P.skylight_scale;
-    return crossfade(P.w, a, b);
+    return crossfade(P.w, s.x, s.y);
 }
 
 // Henyey–Greenstein phase function (1 - g²) / (4π (1 + g² - 2 g cos θ)^{3/2}), as
@@ -363,5 +382,5 @@ fn build_bricks(@builtin(global_invocation_id) id: vec3<u32>) {
             }
         }
     }
-    bricks[id.x + P.bdims.x * (id.y + P.bdims.y * id.z)] = m * P.density_scale;
+    bricks[id.x + P.bdims.x * (id.y + P.bdims.y * id.z)] = m * channel_scale(DENSITY);
 }
