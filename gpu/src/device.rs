@@ -85,9 +85,47 @@ pub fn instance(backends: wgpu::Backends) -> wgpu::Instance {
     wgpu::Instance::new(desc)
 }
 
+/// wgpu's variable naming the adapter to use: the first whose name contains it (ignoring
+/// case). wgpu's `request_adapter` does not read it; [`Gpu::open`] does (e.g. `llvmpipe` picks
+/// Mesa's CPU driver on a machine with a GPU, as the golden-image tests do).
+pub const ADAPTER_NAME: &str = "WGPU_ADAPTER_NAME";
+
+/// The adapter of `instance` named like `name` ([`ADAPTER_NAME`]) compatible with `surface`.
+fn named_adapter(
+    instance: &wgpu::Instance,
+    backends: wgpu::Backends,
+    surface: Option<&wgpu::Surface<'_>>,
+    name: &str,
+) -> Result<wgpu::Adapter, GpuError> {
+    let want = name.to_lowercase();
+    let mut seen = Vec::new();
+    for adapter in pollster::block_on(instance.enumerate_adapters(backends)) {
+        let info = adapter.get_info();
+        if surface.is_some_and(|s| !adapter.is_surface_supported(s)) {
+            continue;
+        }
+        if info.name.to_lowercase().contains(&want) {
+            return Ok(adapter);
+        }
+        seen.push(info.name);
+    }
+    Err(GpuError::NoAdapter {
+        backends: backend_names(backends),
+        detail: format!(
+            " (none named like {ADAPTER_NAME}={name:?}; found: {})",
+            if seen.is_empty() {
+                "none".into()
+            } else {
+                seen.join(", ")
+            }
+        ),
+    })
+}
+
 impl Gpu {
-    /// Open the first adapter of `instance` (preferring a high-performance one) compatible
-    /// with `surface` when given, and a device with the optional features it offers.
+    /// Open the first adapter of `instance` (preferring a high-performance one, or the one
+    /// named by [`ADAPTER_NAME`] when set) compatible with `surface` when given, and a device
+    /// with the optional features it offers.
     pub fn open(
         instance: wgpu::Instance,
         backends: wgpu::Backends,
@@ -95,8 +133,9 @@ impl Gpu {
     ) -> Result<Gpu, GpuError> {
         // Checked before the (slow) adapter request, so a bad value fails at once.
         let no_norm16 = norm16_refused()?;
-        let adapter =
-            pollster::block_on(
+        let adapter = match std::env::var(ADAPTER_NAME) {
+            Ok(name) if !name.is_empty() => named_adapter(&instance, backends, surface, &name)?,
+            _ => pollster::block_on(
                 instance.request_adapter(&wgpu::RequestAdapterOptions {
                     power_preference: wgpu::PowerPreference::from_env()
                         .unwrap_or(wgpu::PowerPreference::HighPerformance),
@@ -108,7 +147,8 @@ impl Gpu {
             .map_err(|e| GpuError::NoAdapter {
                 backends: backend_names(backends),
                 detail: format!(" ({e})"),
-            })?;
+            })?,
+        };
         let available = adapter.features();
         let mut wanted = wgpu::Features::TIMESTAMP_QUERY;
         if !no_norm16 {
