@@ -67,6 +67,16 @@ pub fn run_err(name: &str, args: &[&str]) -> String {
     stderr
 }
 
+/// The environment variable that regenerates every golden file of the project (format's golden
+/// package, the C header, the viewer's golden images) when set: `CLOUDLOOP_UPDATE_GOLDEN=1 cargo
+/// test ...`.
+pub const UPDATE_GOLDEN: &str = "CLOUDLOOP_UPDATE_GOLDEN";
+
+/// Whether [`UPDATE_GOLDEN`] is set: a golden-file test writes what it produced first.
+pub fn update_golden() -> bool {
+    std::env::var_os(UPDATE_GOLDEN).is_some()
+}
+
 /// A sample folder shipped in `samples/`.
 pub fn sample(name: &str) -> PathBuf {
     root().join("samples").join(name)

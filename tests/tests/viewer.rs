@@ -390,6 +390,133 @@ fn gpu_crossfades_match_cpu_blended_frames() {
     }
 }
 
+/// The golden images' size: small, so the committed PNGs stay a few kB each.
+const GOLDEN_SIZE: (usize, usize) = (64, 64);
+
+/// The golden images' field of view: the cloud fills the frame (the default framing shows the
+/// whole box, the cloud a quarter of it).
+const GOLDEN_FOV: &str = "14";
+
+/// The least PSNR (dB) a frame may have against its golden image. Measured on lavapipe (Mesa
+/// 22.3.6, LLVM 15; the three cases below): lavapipe against itself is bit-identical run to run
+/// and with `LP_NUM_THREADS=1` or `LP_NATIVE_VECTOR_WIDTH=128`, through GL (`WGPU_BACKEND=gl`)
+/// 89 dB to bit-identical, with R16Float textures (`CLOUDLOOP_VIEW_NO_NORM16=1`) 74-82 dB to
+/// bit-identical; an independent implementation, the CPU renderer, is 62.6-63.7 dB away (values
+/// off by 1). A change of the look: exposure +1% 50.7 dB, +2% 47.6 dB, `--no-sky` 40.2 dB, the
+/// GPU's sky term alone 10% down 56.0 and 53.8 dB (the GPU-vs-CPU tests pass it at 62 dB). 60 dB
+/// is 14 dB below the lavapipe variants, under a whole other implementation, and fails those.
+const GOLDEN_MIN_PSNR: f64 = 60.0;
+
+/// The golden images are lavapipe's (Mesa's CPU Vulkan driver, what CI has): pinned by name so
+/// a machine with a GPU compares the same driver's images.
+const GOLDEN_ADAPTER: (&str, &str) = ("WGPU_ADAPTER_NAME", "llvmpipe");
+
+/// A change the golden images must catch: the exposure 2% up (the planted regression).
+const PLANTED_EXPOSURE: &str = "1.02";
+
+fn golden_path(name: &str) -> PathBuf {
+    root()
+        .join("tests/golden/viewer")
+        .join(format!("{name}.png"))
+}
+
+/// The PSNR in dB of `rendered` against the committed `tests/golden/viewer/{name}.png`.
+fn psnr_to_golden(name: &str, rendered: &Path) -> f64 {
+    let golden = golden_path(name);
+    assert!(
+        golden.exists(),
+        "{} is missing: regenerate the golden images with `{UPDATE_GOLDEN}=1 cargo test -p \
+         cloudloop-tests --test viewer golden` (and commit them)",
+        golden.display()
+    );
+    let (gw, gh, want) = read_png(&golden);
+    let (w, h, got) = read_png(rendered);
+    assert_eq!(
+        (w, h),
+        (gw, gh),
+        "{name}: size differs from {}",
+        golden.display()
+    );
+    cloudloop_preview::psnr(&got, &want).unwrap()
+}
+
+/// Small headless frames against committed golden images (`tests/golden/viewer/`, 64x64 PNGs)
+/// within [`GOLDEN_MIN_PSNR`]: the skylight package with the default lighting and with the
+/// switches off, and a crossfade blended on the GPU (eq. 5). A change that moves both
+/// renderers together (the shared view, the lighting mirrored CPU/WGSL) passes the GPU-vs-CPU
+/// tests above but not these. A planted regression (the exposure 2% up) must fail the
+/// tolerance. Regenerate with `CLOUDLOOP_UPDATE_GOLDEN=1`, as every golden file.
+#[test]
+fn gpu_frames_match_the_golden_images() {
+    let dir = tempdir();
+    let sky = bake_with(dir.path(), "sky", &[&["--bits", "8"][..], SKY].concat());
+    let plain = bake(dir.path(), "8");
+    let (seed, fades) = crossfading_seed(&plain, 16, 1);
+    let fade = fades[0];
+    let fov = ["--fov", GOLDEN_FOV];
+    let off = [
+        &fov[..],
+        &[
+            "--no-sky",
+            "--no-multiple-scattering",
+            "--tone-map",
+            "clamp",
+        ],
+    ]
+    .concat();
+    let exact = [&fov[..], &["--gpu-blend", "--blend", "exact"]].concat();
+    let cases: [(&str, &Path, u64, u64, &[&str]); 3] = [
+        ("skylight", &sky, SEED, 0, &fov),
+        ("skylight-switches-off", &sky, SEED, 0, &off),
+        ("crossfade-exact", &plain, seed, fade, &exact),
+    ];
+    for (name, pkg, seed, l, extra) in cases {
+        let out = dir.path().join(name);
+        let stderr = headless_sized(
+            pkg,
+            &out,
+            l + 1,
+            seed,
+            GOLDEN_SIZE,
+            extra,
+            &[GOLDEN_ADAPTER],
+        );
+        assert!(stderr.contains("adapter: llvmpipe"), "{stderr}");
+        let rendered = frame_path(&out, l);
+        if update_golden() {
+            let golden = golden_path(name);
+            std::fs::create_dir_all(golden.parent().unwrap()).unwrap();
+            std::fs::copy(&rendered, &golden).unwrap();
+            eprintln!("wrote {}", golden.display());
+        }
+        let q = psnr_to_golden(name, &rendered);
+        eprintln!("{name} (frame {l} of seed {seed}): {q:.1} dB against the golden image");
+        assert!(
+            q >= GOLDEN_MIN_PSNR,
+            "{name}: frame {l} is {q:.1} dB from its golden image (at least {GOLDEN_MIN_PSNR} dB \
+             wanted); if the change is meant, regenerate with `{UPDATE_GOLDEN}=1`"
+        );
+    }
+    // The planted regression: the tolerance is tight enough to see it.
+    let out = dir.path().join("planted");
+    headless_sized(
+        &sky,
+        &out,
+        1,
+        SEED,
+        GOLDEN_SIZE,
+        &["--fov", GOLDEN_FOV, "--exposure", PLANTED_EXPOSURE],
+        &[GOLDEN_ADAPTER],
+    );
+    let q = psnr_to_golden("skylight", &frame_path(&out, 0));
+    eprintln!("planted regression (--exposure {PLANTED_EXPOSURE}): {q:.1} dB");
+    assert!(
+        q < GOLDEN_MIN_PSNR,
+        "the golden tolerance ({GOLDEN_MIN_PSNR} dB) misses a {PLANTED_EXPOSURE}x exposure: \
+         {q:.1} dB"
+    );
+}
+
 #[test]
 fn no_adapter_is_a_clear_error() {
     let dir = tempdir();
