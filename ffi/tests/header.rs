@@ -1,5 +1,6 @@
 //! include/cloudloop.h is what cbindgen generates from the crate: regenerate it with
-//! `CLOUDLOOP_BLESS=1 cargo test -p cloudloop-ffi --test header` after changing the ABI.
+//! `CLOUDLOOP_UPDATE_GOLDEN=1 cargo test -p cloudloop-ffi --test header` after changing the
+//! ABI (the variable that regenerates every golden file of the project).
 
 use std::path::Path;
 
@@ -16,14 +17,14 @@ fn committed_header_is_what_cbindgen_generates() {
     bindings.write(&mut fresh);
     let fresh = String::from_utf8(fresh).expect("UTF-8 header");
     let path = dir.join("include/cloudloop.h");
-    if std::env::var_os("CLOUDLOOP_BLESS").is_some() {
+    if std::env::var_os("CLOUDLOOP_UPDATE_GOLDEN").is_some() {
         std::fs::write(&path, &fresh).expect("write include/cloudloop.h");
     }
     let committed = std::fs::read_to_string(&path).unwrap_or_default();
     assert!(
         committed == fresh,
-        "{} is stale: regenerate it with `CLOUDLOOP_BLESS=1 cargo test -p cloudloop-ffi --test \
-         header` and commit it",
+        "{} is stale: regenerate it with `CLOUDLOOP_UPDATE_GOLDEN=1 cargo test -p cloudloop-ffi \
+         --test header` and commit it",
         path.display()
     );
     for name in [
