@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use cloudloop_player::{Player, PlayerOptions};
-use cloudloop_preview::{Camera, Lighting, RenderScratch, RenderSettings, ToneMap, Volume};
+use cloudloop_preview::{view_for, Lighting, RenderScratch, ToneMap, ViewOptions, Volume};
 use cloudloop_tests::*;
 
 const SEED: u64 = 5;
@@ -71,7 +71,18 @@ fn headless_env(
     extra: &[&str],
     env: &[(&str, &str)],
 ) -> String {
-    let (w, h) = SIZE;
+    headless_sized(pkg, out, frames, seed, SIZE, extra, env)
+}
+
+fn headless_sized(
+    pkg: &Path,
+    out: &Path,
+    frames: u64,
+    seed: u64,
+    (w, h): (usize, usize),
+    extra: &[&str],
+    env: &[(&str, &str)],
+) -> String {
     let (frames, seed, start, size) = (
         frames.to_string(),
         seed.to_string(),
@@ -134,9 +145,9 @@ impl Switches {
     }
 }
 
-/// The CPU preview renderer's image of output frame `l` of the same walk, with the settings
-/// `cloudloop-play render` uses (the package's sun and extinction, default optics, 3/4 view,
-/// the package's sky visibility where it has the channel, else S = 1) under `sw`. With
+/// The CPU preview renderer's image of output frame `l` of the same walk, with the view
+/// `cloudloop-play render` uses (`view_for`: the package's sun and extinction, default optics,
+/// 3/4 view; the package's sky visibility where it has the channel, else S = 1) under `sw`. With
 /// `use_sky: false` the plane is ignored (S = 1), to show that it matters.
 fn cpu_frames(pkg: &Path, frames: u64, sw: Switches, use_sky: bool) -> Vec<Vec<u8>> {
     let opts = PlayerOptions {
@@ -147,26 +158,19 @@ fn cpu_frames(pkg: &Path, frames: u64, sw: Switches, use_sky: bool) -> Vec<Vec<u
     let mut player = Player::open_with(pkg, opts).unwrap();
     let meta = player.package().meta().clone();
     let dims = player.dims();
-    let camera = Camera::framing(dims, meta.voxel_size);
-    let default = RenderSettings::default();
-    let settings = RenderSettings {
+    let view = ViewOptions {
         width: SIZE.0,
         height: SIZE.1,
-        sun_direction: meta.sun_direction,
-        extinction: meta.extinction,
         sky_light: !sw.no_sky,
-        multiple_scattering: if sw.no_ms {
-            None
-        } else {
-            default.multiple_scattering
-        },
+        multiple_scattering: !sw.no_ms,
         tone_map: if sw.clamp {
             ToneMap::Clamp
         } else {
             ToneMap::AcesFitted
         },
-        ..default
+        ..ViewOptions::default()
     };
+    let (camera, settings) = view_for(&meta, &view);
     let n: usize = dims.iter().product();
     let (mut d, mut a, mut s) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
     let mut scratch = RenderScratch::new();
@@ -198,9 +202,38 @@ fn cpu_frames(pkg: &Path, frames: u64, sw: Switches, use_sky: bool) -> Vec<Vec<u
 }
 
 fn frame(dir: &Path, l: u64) -> Vec<u8> {
-    let (w, h, rgb) = read_png(&dir.join(format!("frame_{l:06}.png")));
+    let (w, h, rgb) = read_png(&frame_path(dir, l));
     assert_eq!((w as usize, h as usize), SIZE);
     rgb
+}
+
+fn frame_path(dir: &Path, l: u64) -> PathBuf {
+    dir.join(format!("frame_{l:06}.png"))
+}
+
+/// The output frames among `0..frames` of the walk of `seed` that are crossfades.
+fn crossfades(pkg: &Path, seed: u64, frames: u64) -> Vec<u64> {
+    let opts = PlayerOptions {
+        seed,
+        start: START,
+        ..PlayerOptions::default()
+    };
+    let mut player = Player::open_with(pkg, opts).unwrap();
+    (0..frames)
+        .filter_map(|_| {
+            let s = player.next_frame().unwrap().spec;
+            s.is_crossfade().then_some(s.frame)
+        })
+        .collect()
+}
+
+/// The first seed whose walk has at least `n` crossfades within `frames` output frames (a leap
+/// every ~24 frames on average in the steady sample), and those frames.
+fn crossfading_seed(pkg: &Path, frames: u64, n: usize) -> (u64, Vec<u64>) {
+    (0..200)
+        .map(|seed| (seed, crossfades(pkg, seed, frames)))
+        .find(|(_, f)| f.len() >= n)
+        .unwrap_or_else(|| panic!("no seed has {n} crossfades within {frames} frames"))
 }
 
 fn not_flat(rgb: &[u8]) {
@@ -324,27 +357,8 @@ fn r16float_textures_match_the_cpu_preview_renderer() {
 fn gpu_crossfades_match_cpu_blended_frames() {
     let dir = tempdir();
     let pkg = bake(dir.path(), "8");
-    // The first seed whose walk crossfades within the first frames (a leap every ~24 frames on
-    // average in this sample).
     let frames = 16u64;
-    let crossfades = |pkg: &Path, seed: u64| -> Vec<u64> {
-        let opts = PlayerOptions {
-            seed,
-            start: START,
-            ..PlayerOptions::default()
-        };
-        let mut player = Player::open_with(pkg, opts).unwrap();
-        (0..frames)
-            .filter_map(|_| {
-                let s = player.next_frame().unwrap().spec;
-                s.is_crossfade().then_some(s.frame)
-            })
-            .collect()
-    };
-    let (seed, _) = (0..200)
-        .map(|seed| (seed, crossfades(&pkg, seed)))
-        .find(|(_, f)| f.len() >= 2)
-        .expect("no seed crossfades within 16 frames");
+    let (seed, _) = crossfading_seed(&pkg, frames, 2);
     // The skylight package has the same frames and schedule: its S planes crossfade too.
     let sky = bake_with(dir.path(), "sky", &[&["--bits", "8"][..], SKY].concat());
     for (name, pkg, blend) in [
@@ -352,7 +366,7 @@ fn gpu_crossfades_match_cpu_blended_frames() {
         ("plain", &pkg, "exact"),
         ("skylight", &sky, "linear"),
     ] {
-        let fades = crossfades(pkg, seed);
+        let fades = crossfades(pkg, seed, frames);
         assert!(!fades.is_empty(), "{name}: seed {seed} does not crossfade");
         let cpu = dir.path().join(format!("cpu-{name}-{blend}"));
         let gpu = dir.path().join(format!("gpu-{name}-{blend}"));
@@ -374,6 +388,133 @@ fn gpu_crossfades_match_cpu_blended_frames() {
         let q = cloudloop_preview::psnr(&frame(&cpu, plain), &frame(&gpu, plain)).unwrap();
         assert!(q >= 50.0, "plain frame {plain}: {q:.1} dB");
     }
+}
+
+/// The golden images' size: small, so the committed PNGs stay a few kB each.
+const GOLDEN_SIZE: (usize, usize) = (64, 64);
+
+/// The golden images' field of view: the cloud fills the frame (the default framing shows the
+/// whole box, the cloud a quarter of it).
+const GOLDEN_FOV: &str = "14";
+
+/// The least PSNR (dB) a frame may have against its golden image. Measured on lavapipe (Mesa
+/// 22.3.6, LLVM 15; the three cases below): lavapipe against itself is bit-identical run to run
+/// and with `LP_NUM_THREADS=1` or `LP_NATIVE_VECTOR_WIDTH=128`, through GL (`WGPU_BACKEND=gl`)
+/// 89 dB to bit-identical, with R16Float textures (`CLOUDLOOP_VIEW_NO_NORM16=1`) 74-82 dB to
+/// bit-identical; an independent implementation, the CPU renderer, is 62.6-63.7 dB away (values
+/// off by 1). A change of the look: exposure +1% 50.7 dB, +2% 47.6 dB, `--no-sky` 40.2 dB, the
+/// GPU's sky term alone 10% down 56.0 and 53.8 dB (the GPU-vs-CPU tests pass it at 62 dB). 60 dB
+/// is 14 dB below the lavapipe variants, under a whole other implementation, and fails those.
+const GOLDEN_MIN_PSNR: f64 = 60.0;
+
+/// The golden images are lavapipe's (Mesa's CPU Vulkan driver, what CI has): pinned by name so
+/// a machine with a GPU compares the same driver's images.
+const GOLDEN_ADAPTER: (&str, &str) = ("WGPU_ADAPTER_NAME", "llvmpipe");
+
+/// A change the golden images must catch: the exposure 2% up (the planted regression).
+const PLANTED_EXPOSURE: &str = "1.02";
+
+fn golden_path(name: &str) -> PathBuf {
+    root()
+        .join("tests/golden/viewer")
+        .join(format!("{name}.png"))
+}
+
+/// The PSNR in dB of `rendered` against the committed `tests/golden/viewer/{name}.png`.
+fn psnr_to_golden(name: &str, rendered: &Path) -> f64 {
+    let golden = golden_path(name);
+    assert!(
+        golden.exists(),
+        "{} is missing: regenerate the golden images with `{UPDATE_GOLDEN}=1 cargo test -p \
+         cloudloop-tests --test viewer golden` (and commit them)",
+        golden.display()
+    );
+    let (gw, gh, want) = read_png(&golden);
+    let (w, h, got) = read_png(rendered);
+    assert_eq!(
+        (w, h),
+        (gw, gh),
+        "{name}: size differs from {}",
+        golden.display()
+    );
+    cloudloop_preview::psnr(&got, &want).unwrap()
+}
+
+/// Small headless frames against committed golden images (`tests/golden/viewer/`, 64x64 PNGs)
+/// within [`GOLDEN_MIN_PSNR`]: the skylight package with the default lighting and with the
+/// switches off, and a crossfade blended on the GPU (eq. 5). A change that moves both
+/// renderers together (the shared view, the lighting mirrored CPU/WGSL) passes the GPU-vs-CPU
+/// tests above but not these. A planted regression (the exposure 2% up) must fail the
+/// tolerance. Regenerate with `CLOUDLOOP_UPDATE_GOLDEN=1`, as every golden file.
+#[test]
+fn gpu_frames_match_the_golden_images() {
+    let dir = tempdir();
+    let sky = bake_with(dir.path(), "sky", &[&["--bits", "8"][..], SKY].concat());
+    let plain = bake(dir.path(), "8");
+    let (seed, fades) = crossfading_seed(&plain, 16, 1);
+    let fade = fades[0];
+    let fov = ["--fov", GOLDEN_FOV];
+    let off = [
+        &fov[..],
+        &[
+            "--no-sky",
+            "--no-multiple-scattering",
+            "--tone-map",
+            "clamp",
+        ],
+    ]
+    .concat();
+    let exact = [&fov[..], &["--gpu-blend", "--blend", "exact"]].concat();
+    let cases: [(&str, &Path, u64, u64, &[&str]); 3] = [
+        ("skylight", &sky, SEED, 0, &fov),
+        ("skylight-switches-off", &sky, SEED, 0, &off),
+        ("crossfade-exact", &plain, seed, fade, &exact),
+    ];
+    for (name, pkg, seed, l, extra) in cases {
+        let out = dir.path().join(name);
+        let stderr = headless_sized(
+            pkg,
+            &out,
+            l + 1,
+            seed,
+            GOLDEN_SIZE,
+            extra,
+            &[GOLDEN_ADAPTER],
+        );
+        assert!(stderr.contains("adapter: llvmpipe"), "{stderr}");
+        let rendered = frame_path(&out, l);
+        if update_golden() {
+            let golden = golden_path(name);
+            std::fs::create_dir_all(golden.parent().unwrap()).unwrap();
+            std::fs::copy(&rendered, &golden).unwrap();
+            eprintln!("wrote {}", golden.display());
+        }
+        let q = psnr_to_golden(name, &rendered);
+        eprintln!("{name} (frame {l} of seed {seed}): {q:.1} dB against the golden image");
+        assert!(
+            q >= GOLDEN_MIN_PSNR,
+            "{name}: frame {l} is {q:.1} dB from its golden image (at least {GOLDEN_MIN_PSNR} dB \
+             wanted); if the change is meant, regenerate with `{UPDATE_GOLDEN}=1`"
+        );
+    }
+    // The planted regression: the tolerance is tight enough to see it.
+    let out = dir.path().join("planted");
+    headless_sized(
+        &sky,
+        &out,
+        1,
+        SEED,
+        GOLDEN_SIZE,
+        &["--fov", GOLDEN_FOV, "--exposure", PLANTED_EXPOSURE],
+        &[GOLDEN_ADAPTER],
+    );
+    let q = psnr_to_golden("skylight", &frame_path(&out, 0));
+    eprintln!("planted regression (--exposure {PLANTED_EXPOSURE}): {q:.1} dB");
+    assert!(
+        q < GOLDEN_MIN_PSNR,
+        "the golden tolerance ({GOLDEN_MIN_PSNR} dB) misses a {PLANTED_EXPOSURE}x exposure: \
+         {q:.1} dB"
+    );
 }
 
 #[test]
